@@ -1,0 +1,43 @@
+"""``dphil`` entry point: collects the subcommands, one module each (as cantools' subparsers/)."""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+#: Subcommand modules under dphil.cli; each defines ``register(subparsers)`` which adds its
+#: parser and sets ``func`` to a callable taking the parsed args and returning an exit code.
+SUBCOMMANDS: tuple[str, ...] = ("simulate", "compare", "busload")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The top-level parser with every available subcommand registered."""
+    parser = argparse.ArgumentParser(
+        prog="dphil",
+        description="HIL bridge over CAN for DP ships with self-triggered thruster channels.",
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name in SUBCOMMANDS:
+        try:
+            module = importlib.import_module(f"dphil.cli.{name}")
+        except ModuleNotFoundError as exc:  # a subcommand not yet built
+            if exc.name == f"dphil.cli.{name}":
+                continue
+            raise
+        module.register(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Parse ``argv`` and run the chosen subcommand."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return 2
+    return int(args.func(args) or 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
