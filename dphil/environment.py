@@ -240,6 +240,8 @@ def _require(ok: bool, message: str) -> None:
 def norsok_wind_spectrum(f_hz: np.ndarray | float, u10_mps: float, z_m: float = 10.0) -> np.ndarray:
     """NORSOK N-003 (Froya) gust spectrum S(f) in m^2/s^2/Hz, f in Hz, U10 the 1-h mean at 10 m."""
     f = np.asarray(f_hz, dtype=float)
+    if u10_mps <= 0.0:
+        return np.zeros_like(f)  # no mean wind, no gusts
     n = 0.468
     # NORSOK N-003 wind spectrum
     f_tilde = 172.0 * f * (z_m / 10.0) ** (2.0 / 3.0) * (u10_mps / 10.0) ** -0.75
@@ -290,8 +292,16 @@ def ursell_reflection(omega_radps: np.ndarray | float, draft_m: float) -> np.nda
 
 
 def blendermann_load(
-    vr_x_mps: float, vr_y_mps: float, rho_a: float, a_f: float, a_l: float, l_oa: float,
-    s_l: float, cdl_bow: float, cdl_stern: float, c: BlendermannCoefficients,
+    vr_x_mps: float,
+    vr_y_mps: float,
+    rho_a: float,
+    a_f: float,
+    a_l: float,
+    l_oa: float,
+    s_l: float,
+    cdl_bow: float,
+    cdl_stern: float,
+    c: BlendermannCoefficients,
 ) -> tuple[float, float, float]:
     """Body-frame wind load (X N, Y N, N N m) from the relative air velocity (vr_x, vr_y).
 
