@@ -1,0 +1,39 @@
+"""The node interface: messages in through ``handle``, work and messages out in ``step``.
+
+A node never touches a bus or a clock.  A runner calls ``step(k)`` once per sim step (lockstep
+or wall clock) and a transport delivers what other nodes sent to ``handle``; so the same node
+runs in the in-process simulation, on the virtual bus, on vcan and against real hardware.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+
+import numpy as np
+
+from dphil.messages import Message
+
+
+class Node(ABC):
+    """One participant of the loop."""
+
+    #: short name used in logs and reports (``controller``, ``plant``, ``ecu1``..)
+    name: str = "node"
+
+    def __init__(self) -> None:
+        self.trace: dict[str, np.ndarray] = {}
+
+    @abstractmethod
+    def handle(self, msg: Message) -> None:
+        """Take one received message (already decoded and checked)."""
+
+    @abstractmethod
+    def step(self, k: int) -> list[Message]:
+        """Do the work of step ``k`` (sim time k * dt) and return the messages to send."""
+
+    def allocate_trace(self, n_steps: int, columns: dict[str, int]) -> None:
+        """Preallocate the per-step trace arrays (NaN until written)."""
+        self.trace = {
+            name: np.full((n_steps, width) if width > 1 else n_steps, np.nan)
+            for name, width in columns.items()
+        }

@@ -1,0 +1,102 @@
+"""The plant node: integrates the ship (eq. (1)) under the thrust the ECUs report plus wind and
+waves, and publishes the measured position and heading.  In lockstep runs it is the time master."""
+
+from __future__ import annotations
+
+import math
+
+from dphil.environment import Environment
+from dphil.messages import (
+    Heartbeat,
+    Message,
+    NmtState,
+    NodeId,
+    PositionMeasurement,
+    ThrusterFeedback,
+)
+from dphil.nodes.base import Node
+from dphil.plant import Ship
+from dphil.scenario import Scenario
+from dphil.thrusters import column
+
+
+class PlantNode(Node):
+    """Ship + environment; thrust from ThrusterFeedback, held between reports."""
+
+    name = "plant"
+
+    def __init__(self, sc: Scenario, env: Environment) -> None:
+        super().__init__()
+        self.sc = sc
+        self.dt = sc.run.dt_s
+        eta0 = (sc.run.eta0[0], sc.run.eta0[1], math.radians(sc.run.eta0[2]))
+        nu0 = (sc.run.nu0[0], sc.run.nu0[1], math.radians(sc.run.nu0[2]))
+        self.ship = Ship(sc.ship, eta0, nu0)
+        self.env = env
+        self.thrusters = sc.thrusters
+        self.thrust = [0.0] * 6
+        self.bearing = [0.0] * 6
+        self._cols = [column(t, 0.0) for t in sc.thrusters]
+        self.tau = (0.0, 0.0, 0.0)
+        self._meas_every = max(1, round(sc.protocol.measurement_period_s / self.dt))
+        self._hb_every = max(1, round(sc.protocol.heartbeat_period_s / self.dt))
+
+    def start(self, n_steps: int) -> None:
+        """Allocate the trace for a run of ``n_steps``."""
+        self.allocate_trace(n_steps, {"eta": 3, "nu": 3, "tau": 3, "d_w": 3, "thrust_n": 6})
+
+    def handle(self, msg: Message) -> None:
+        if isinstance(msg, ThrusterFeedback):
+            i = msg.thruster - 1
+            if 0 <= i < 6:
+                self.thrust[i] = msg.thrust_n
+                if self.thrusters[i].kind == "azimuth":
+                    b = math.radians(msg.bearing_deg)
+                    if b != self.bearing[i]:
+                        self.bearing[i] = b
+                        self._cols[i] = column(self.thrusters[i], b)
+
+    def thrust_force(self) -> tuple[float, float, float]:
+        """tau = T(beta) kappa u_p of eq. (4), from the reported thrusts."""
+        x = y = n = 0.0
+        for (cx, cy, cn), f in zip(self._cols, self.thrust):
+            x += cx * f
+            y += cy * f
+            n += cn * f
+        return x, y, n
+
+    def step(self, k: int) -> list[Message]:
+        """Integrate [k-1, k] under what was reported during step k-1, then measure eta(k)."""
+        tr = self.trace
+        if k > 0:
+            j = k - 1
+            ship = self.ship
+            u, v, _ = ship.nu
+            d = self.env.force(j, ship.state[2], u, v)
+            tau = self.thrust_force()
+            ship.step((tau[0] + d[0], tau[1] + d[1], tau[2] + d[2]), self.dt)
+            if tr and j < len(tr["tau"]):
+                tr["tau"][j] = tau
+                tr["d_w"][j] = d
+                tr["thrust_n"][j] = self.thrust
+        x, y, psi = self.ship.eta
+        if tr and k < len(tr["eta"]):
+            tr["eta"][k] = (x, y, psi)
+            tr["nu"][k] = self.ship.nu
+        out: list[Message] = []
+        if k % self._meas_every == 0:
+            out.append(PositionMeasurement(x, y, math.degrees(psi) % 360.0))
+        if k % self._hb_every == 0:
+            out.append(Heartbeat(int(NodeId.PLANT), int(NmtState.OPERATIONAL)))
+        return out
+
+    def finish(self, n_steps: int) -> None:
+        """Record tau for the last step (integrated by no further step)."""
+        tr = self.trace
+        if tr:
+            ship = self.ship
+            u, v, _ = ship.nu
+            tr["tau"][n_steps - 1] = self.thrust_force()
+            tr["d_w"][n_steps - 1] = self.env.force(n_steps - 1, ship.state[2], u, v)
+            tr["thrust_n"][n_steps - 1] = self.thrust
+

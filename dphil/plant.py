@@ -1,0 +1,152 @@
+"""The 3-DOF ship of eq. (1)-(3): kinematics, mass, linear and nonlinear damping, RK4 stepping.
+
+State eta = [x, y, psi] (NED: x north, y east, psi clockwise from north) and nu = [u, v, r]
+(surge, sway, yaw rate, body frame).  Parameters are Table 1 of the paper (the "Northern Clipper"
+supply vessel of Fossen & Strand); sign conventions and the cleaned-up D_n are in
+docs/paper-notes.md.  The step is plain Python on floats: a 3-DOF model is too small for numpy to
+pay off, and the step runs 30,000 times per 300-s run.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class ShipParams:
+    """Table 1 of the paper.  Damping values are the magnitudes printed there (see notes)."""
+
+    length_m: float = 76.2
+    mass_kg: float = 4.591e6
+    x_udot: float = -0.7212e6  # added mass in surge, kg
+    y_vdot: float = -3.6921e6  # added mass in sway, kg
+    y_rdot: float = -1.0234e6  # added mass sway-yaw coupling, kg m
+    iz_minus_nrdot: float = 3.7454e9  # I_z - N_rdot, kg m^2
+    x_g_m: float = 0.0  # CG ahead of the origin; not given, taken 0 (M23 = -Y_rdot)
+    x_u: float = 5.0242e4  # -X_u, N s/m
+    y_v: float = 2.7229e5  # -Y_v, N s/m
+    y_r: float = -4.3933e6  # -Y_r, N s
+    n_v: float = -4.3821e6  # -N_v, N s
+    n_r: float = 4.1894e8  # -N_r, N m s
+    x_uu: float = 1.0179e3  # -X_|u|u, N s^2/m^2
+    y_vv: float = 1.7860e4  # -Y_|v|v
+    y_vr: float = -3.0068e5  # -Y_|v|r
+    n_vv: float = -2.4684e5  # -N_|v|v
+    n_vr: float = 6.5759e6  # -N_|v|r
+    coriolis: bool = True  # include rigid-body and added-mass Coriolis-centripetal terms
+
+    def mass_matrix(self) -> np.ndarray:
+        """M of eq. (2)."""
+        m = self.mass_kg
+        m23 = m * self.x_g_m - self.y_rdot
+        return np.array(
+            [
+                [m - self.x_udot, 0.0, 0.0],
+                [0.0, m - self.y_vdot, m23],
+                [0.0, m23, self.iz_minus_nrdot],
+            ]
+        )
+
+    def linear_damping(self) -> np.ndarray:
+        """D_l of eq. (3), entries as printed in Table 1 (they are the -X_u, ... magnitudes)."""
+        return np.array(
+            [[self.x_u, 0.0, 0.0], [0.0, self.y_v, self.y_r], [0.0, self.n_v, self.n_r]]
+        )
+
+
+def rotation(psi_rad: float) -> np.ndarray:
+    """R(psi) of eq. (2): body-frame velocity to NED rate of eta."""
+    c, s = math.cos(psi_rad), math.sin(psi_rad)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def wrap_pi(angle_rad: float) -> float:
+    """Angle wrapped to (-pi, pi]."""
+    a = math.fmod(angle_rad + math.pi, 2.0 * math.pi)
+    if a <= 0.0:
+        a += 2.0 * math.pi
+    return a - math.pi
+
+
+class Ship:
+    """Integrates eq. (1) with classical RK4 at a fixed step, forces held over the step."""
+
+    def __init__(self, params: ShipParams, eta0: tuple[float, float, float],
+                 nu0: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> None:
+        self.params = params
+        self.state = [*map(float, eta0), *map(float, nu0)]
+        minv = np.linalg.inv(params.mass_matrix())
+        self._minv = [[float(minv[i, j]) for j in range(3)] for i in range(3)]
+        p = params
+        self._m = p.mass_kg
+        self._xg = p.x_g_m
+        self._xud, self._yvd, self._yrd = p.x_udot, p.y_vdot, p.y_rdot
+        self._dl = [[float(v) for v in row] for row in p.linear_damping()]
+
+    @property
+    def eta(self) -> tuple[float, float, float]:
+        """[x (m), y (m), psi (rad)]."""
+        s = self.state
+        return s[0], s[1], s[2]
+
+    @property
+    def nu(self) -> tuple[float, float, float]:
+        """[u (m/s), v (m/s), r (rad/s)]."""
+        s = self.state
+        return s[3], s[4], s[5]
+
+    def hydrodynamic_force(self, u: float, v: float, r: float) -> tuple[float, float, float]:
+        """D_l nu + D_n(nu): damping plus Coriolis-centripetal terms, eq. (3) as cleaned up."""
+        p = self.params
+        dl = self._dl
+        fx = dl[0][0] * u
+        fy = dl[1][1] * v + dl[1][2] * r
+        fn = dl[2][1] * v + dl[2][2] * r
+        # quadratic damping, dissipative for the Table 1 magnitudes
+        au, av = abs(u), abs(v)
+        fx += p.x_uu * au * u
+        fy += p.y_vv * av * v + p.y_vr * av * r
+        fn += p.n_vv * av * v + p.n_vr * av * r
+        if p.coriolis:
+            # added-mass Coriolis C_A(nu) nu (the X_udot, Y_vdot, Y_rdot terms of eq. (3))
+            xud, yvd, yrd = self._xud, self._yvd, self._yrd
+            fx += (yvd * v + yrd * r) * r
+            fy += -xud * u * r
+            fn += (xud - yvd) * u * v - yrd * u * r
+            # rigid-body Coriolis C_RB(nu) nu
+            m, xg = self._m, self._xg
+            fx += -m * (v + xg * r) * r
+            fy += m * u * r
+            fn += m * xg * u * r
+        return fx, fy, fn
+
+    def derivative(self, s: list[float], tau: tuple[float, float, float]) -> list[float]:
+        """d/dt [eta, nu] of eq. (1) for total body force ``tau`` (thrust + environment)."""
+        psi, u, v, r = s[2], s[3], s[4], s[5]
+        c, sn = math.cos(psi), math.sin(psi)
+        fx, fy, fn = self.hydrodynamic_force(u, v, r)
+        bx, by, bn = tau[0] - fx, tau[1] - fy, tau[2] - fn
+        mi = self._minv
+        return [
+            c * u - sn * v,
+            sn * u + c * v,
+            r,
+            mi[0][0] * bx + mi[0][1] * by + mi[0][2] * bn,
+            mi[1][0] * bx + mi[1][1] * by + mi[1][2] * bn,
+            mi[2][0] * bx + mi[2][1] * by + mi[2][2] * bn,
+        ]
+
+    def step(self, tau: tuple[float, float, float], dt_s: float) -> None:
+        """Advance one step of ``dt_s`` with classical RK4 (4th order), ``tau`` held."""
+        s = self.state
+        f = self.derivative
+        k1 = f(s, tau)
+        h2 = 0.5 * dt_s
+        k2 = f([s[i] + h2 * k1[i] for i in range(6)], tau)
+        k3 = f([s[i] + h2 * k2[i] for i in range(6)], tau)
+        k4 = f([s[i] + dt_s * k3[i] for i in range(6)], tau)
+        h6 = dt_s / 6.0
+        self.state = [s[i] + h6 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]) for i in range(6)]

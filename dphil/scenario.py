@@ -1,0 +1,112 @@
+"""A run's complete parameter set, loaded from a TOML scenario file (scenarios/*.toml).
+
+Every number of a run is in one of these frozen dataclasses; the scenario file sets them, command
+line overrides (``--set controller.k_v=[0.3,0.3,0.3]``) patch them, and an unknown key or a bad
+value is an error naming the file and the key.
+"""
+
+from __future__ import annotations
+
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from dphil.config import ConfigError, apply_override, from_mapping, parse_override
+from dphil.controller import ControllerParams
+from dphil.environment import EnvironmentParams
+from dphil.observer import ObserverParams
+from dphil.plant import ShipParams
+from dphil.thrusters import ThrusterParams
+from dphil.triggers import TriggerParams
+
+
+@dataclass(frozen=True)
+class RunParams:
+    """Time grid, set point and initial state of a run."""
+
+    duration_s: float = 300.0
+    dt_s: float = 0.01  # fixed step of the paper
+    seed: int = 1
+    eta_d: tuple[float, float, float] = (10.0, 10.0, 140.0)  # m, m, deg
+    eta0: tuple[float, float, float] = (0.0, 0.0, 156.0)  # m, m, deg
+    nu0: tuple[float, float, float] = (0.0, 0.0, 0.0)  # m/s, m/s, deg/s
+
+    def __post_init__(self) -> None:
+        if self.dt_s <= 0.0 or self.duration_s <= 0.0:
+            raise ValueError("duration_s and dt_s must be > 0")
+
+    @property
+    def n_steps(self) -> int:
+        """Number of integration steps."""
+        return round(self.duration_s / self.dt_s)
+
+
+@dataclass(frozen=True)
+class ProtocolParams:
+    """Traffic other than the self-triggered commands: measurement, feedback, heartbeats."""
+
+    measurement_period_s: float = 0.01  # position/heading reference rate (every step)
+    feedback_deadband_n: float = 100.0  # ECU reports thrust when it moved more than this
+    feedback_period_s: float = 1.0  # and at least this often
+    heartbeat_period_s: float = 1.0  # CANopen producer heartbeat time (0x1017)
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """Everything a run needs."""
+
+    name: str = "paper"
+    description: str = ""
+    run: RunParams = field(default_factory=RunParams)
+    ship: ShipParams = field(default_factory=ShipParams)
+    thrusters: tuple[ThrusterParams, ...] = ()
+    observer: ObserverParams = field(default_factory=ObserverParams)
+    controller: ControllerParams = field(default_factory=ControllerParams)
+    trigger: TriggerParams = field(default_factory=TriggerParams)
+    environment: EnvironmentParams = field(default_factory=EnvironmentParams)
+    protocol: ProtocolParams = field(default_factory=ProtocolParams)
+
+    def __post_init__(self) -> None:
+        kinds = [t.kind for t in self.thrusters]
+        if len(self.thrusters) != 6 or kinds.count("azimuth") != 1 or kinds[5] != "azimuth":
+            raise ValueError(
+                "thrusters: need 6 thrusters, No.6 the only azimuth (channels p1..p6, beta6)"
+            )
+
+
+def scenario_dir() -> Path:
+    """Where the packaged scenarios live (top-level scenarios/, or the installed copy)."""
+    here = Path(__file__).resolve().parent
+    for cand in (here / "data", here.parent / "scenarios"):
+        if (cand / "paper.toml").exists():
+            return cand
+    return here / "data"
+
+
+def scenario_path(name_or_path: str) -> Path:
+    """Resolve a scenario name (``paper``) or a path to a TOML file."""
+    p = Path(name_or_path)
+    if p.suffix == ".toml" or p.exists():
+        if not p.exists():
+            raise ConfigError(f"scenario file {p} does not exist")
+        return p
+    cand = scenario_dir() / f"{name_or_path}.toml"
+    if not cand.exists():
+        known = sorted(x.stem for x in scenario_dir().glob("*.toml"))
+        raise ConfigError(f"unknown scenario {name_or_path!r} (known: {', '.join(known)})")
+    return cand
+
+
+def load_scenario(name_or_path: str = "paper", overrides: list[str] | None = None) -> Scenario:
+    """Load a scenario file, apply ``KEY=VALUE`` overrides, validate into a :class:`Scenario`."""
+    path = scenario_path(name_or_path)
+    try:
+        data: dict[str, Any] = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{path}: {exc}") from None
+    for text in overrides or []:
+        keys, value = parse_override(text)
+        apply_override(data, keys, value)
+    data.setdefault("name", path.stem)
+    return from_mapping(Scenario, data, str(path))

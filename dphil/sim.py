@@ -1,0 +1,191 @@
+"""The closed loop in one process: builds the nodes of a scenario, steps them in lockstep order
+and collects their traces, transmissions and metrics.
+
+Step order within step k (the same in every lockstep run, in-process or on a bus):
+plant (integrates [k-1, k], measures eta(k)) -> controller (observer, law, triggers, commands)
+-> ECUs 1..6 (apply commands, hysteresis, feedback).  What a node sends in step k is handled by
+the others at once, so a command sent at t_k acts on the ship from t_k.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from dphil import metrics
+from dphil.environment import Environment
+from dphil.messages import CHANNELS, Message
+from dphil.nodes.base import Node
+from dphil.nodes.controller import ControllerNode
+from dphil.nodes.plant import PlantNode
+from dphil.scenario import Scenario
+from dphil.transport import DirectTransport, Transport
+from dphil.triggers import PolicyName, make_policies
+from firmware_sim.ecu import ThrusterEcu
+
+Progress = Callable[[int, int, int], None]  # (step, n_steps, frames sent)
+
+
+@dataclass
+class Loop:
+    """The nodes of one run, in lockstep order."""
+
+    plant: PlantNode
+    controller: ControllerNode
+    ecus: list[ThrusterEcu]
+
+    @property
+    def nodes(self) -> list[Node]:
+        """All nodes in step order."""
+        return [self.plant, self.controller, *self.ecus]
+
+
+def build_loop(sc: Scenario, policy: PolicyName, period_s: float | None = None,
+               seed: int | None = None) -> Loop:
+    """Nodes of scenario ``sc`` with transmission policy ``policy`` on every channel."""
+    run = sc.run
+    env = Environment(sc.environment, run.seed if seed is None else seed, run.duration_s,
+                      run.dt_s)
+    plant = PlantNode(sc, env)
+    controller = ControllerNode(sc, make_policies(policy, sc.trigger, period_s))
+    ecus = [ThrusterEcu(i + 1, t, sc.protocol, run.dt_s) for i, t in enumerate(sc.thrusters)]
+    return Loop(plant, controller, ecus)
+
+
+@dataclass
+class RunResult:
+    """Everything a run produced."""
+
+    scenario: Scenario
+    trigger: str
+    seed: int
+    n_steps: int
+    wall_s: float
+    traces: dict[str, np.ndarray]
+    tx: list[tuple[int, str, float]]  # controller transmissions: (step, channel, value)
+    frames: dict[str, int] = field(default_factory=dict)  # messages published, per sender
+    period_s: float | None = None
+
+    @property
+    def time_s(self) -> np.ndarray:
+        """Sim time of each step."""
+        return np.arange(self.n_steps) * self.scenario.run.dt_s
+
+    def channel_times(self) -> dict[str, list[float]]:
+        """Transmission instants per channel."""
+        dt = self.scenario.run.dt_s
+        out: dict[str, list[float]] = {c: [] for c in CHANNELS}
+        for k, ch, _ in self.tx:
+            out[ch].append(k * dt)
+        return out
+
+    def summary(self) -> dict[str, Any]:
+        """The summary.json content (schema of the simulate command)."""
+        sc = self.scenario
+        dt = sc.run.dt_s
+        e = metrics.errors(self.traces["plant.eta"], sc.run.eta_d)
+        tau = self.traces["plant.tau"]
+        times = self.channel_times()
+        channels = [metrics.channel_stats(c, times[c]) for c in CHANNELS]
+        lam = self.traces["controller.lambda_hat"]
+        wn = self.traces["controller.w_norm"]
+        finite = all(bool(np.all(np.isfinite(v))) for v in self.traces.values())
+        return {
+            "scenario": sc.name,
+            "trigger": self.trigger,
+            "period_s": self.period_s,
+            "seed": self.seed,
+            "duration_s": self.n_steps * dt,
+            "dt_s": dt,
+            "wall_s": self.wall_s,
+            "realtime_factor": (self.n_steps * dt) / self.wall_s if self.wall_s > 0 else None,
+            "metrics": {
+                "mae": metrics.mae(e),
+                "mai": metrics.mai(tau),
+                "mtv": metrics.mtv(tau),
+                "station_keeping": metrics.station_keeping(e, dt, min(100.0, self.n_steps * dt)),
+            },
+            "channels": channels,
+            "total_transmissions": int(sum(c["tc"] for c in channels)),
+            "frames": dict(self.frames),
+            "bounded": {
+                "finite": finite,
+                "lambda_hat_min": float(lam.min()),
+                "lambda_hat_max": float(lam.max()),
+                "w_hat_norm_max": float(wn.max()),
+            },
+        }
+
+
+def run_loop(loop: Loop, sc: Scenario, transport: Transport, n_steps: int,
+             progress: Progress | None = None) -> None:
+    """Step every node of ``loop`` in lockstep order for ``n_steps`` steps."""
+    nodes = loop.nodes
+    for node in nodes:
+        node.start(n_steps)  # type: ignore[attr-defined]
+    publish = transport.publish
+    every = max(1, n_steps // 200)
+    for k in range(n_steps):
+        for node in nodes:
+            out = node.step(k)
+            if out:
+                publish(k, node, out)
+        if progress is not None and k % every == 0:
+            progress(k, n_steps, getattr(transport, "sent", 0))
+    loop.plant.finish(n_steps)
+
+
+def collect_traces(loop: Loop) -> dict[str, np.ndarray]:
+    """All node traces, keyed ``node.column``."""
+    out: dict[str, np.ndarray] = {}
+    for node in loop.nodes:
+        for key, arr in node.trace.items():
+            out[f"{node.name}.{key}"] = arr
+    return out
+
+
+def matched_period(total_tx: int, n_channels: int, duration_s: float, dt_s: float) -> float:
+    """The periodic rate that spends ``total_tx`` frames over ``n_channels`` channels."""
+    per_channel = max(1.0, total_tx / n_channels)
+    period = duration_s / per_channel
+    return max(dt_s, round(period / dt_s) * dt_s)
+
+
+def simulate(sc: Scenario, trigger: PolicyName = "self", duration_s: float | None = None,
+             seed: int | None = None, progress: Progress | None = None,
+             quantize: Callable[[Message], Message] | None = None,
+             period_s: float | None = None,
+             tap: Callable[[int, str, Message], None] | None = None) -> RunResult:
+    """Run scenario ``sc`` in one process with transmission policy ``trigger``.
+
+    ``periodic-matched`` first runs the self-triggered scheme to find its frame count, unless
+    ``period_s`` is given.  ``quantize`` passes every message through the wire format.
+    """
+    seed = sc.run.seed if seed is None else seed
+    if duration_s is not None:
+        from dataclasses import replace
+
+        sc = replace(sc, run=replace(sc.run, duration_s=duration_s))
+    if trigger == "periodic-matched" and period_s is None:
+        ref = simulate(sc, "self", seed=seed, quantize=quantize)
+        period_s = matched_period(len(ref.tx), len(CHANNELS), sc.run.duration_s, sc.run.dt_s)
+    loop = build_loop(sc, trigger, period_s, seed)
+    counts: dict[str, int] = {}
+
+    def count(k: int, sender: str, msg: Message) -> None:
+        counts[sender] = counts.get(sender, 0) + 1
+        if tap is not None:
+            tap(k, sender, msg)
+
+    transport = DirectTransport(loop.nodes, quantize=quantize, tap=count)
+    n = sc.run.n_steps
+    t0 = time.perf_counter()
+    run_loop(loop, sc, transport, n, progress)
+    wall = time.perf_counter() - t0
+    return RunResult(sc, trigger, seed, n, wall, collect_traces(loop), loop.controller.tx,
+                     counts, period_s if trigger != "self" else None)
+

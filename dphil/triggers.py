@@ -1,0 +1,129 @@
+"""Transmission policies for one controller-thruster channel: when to send the next command.
+
+One small interface, three implementations, swapped without touching the controller:
+
+- :class:`SelfTriggered`: eq. (23)-(24), the paper's scheme; the next instant is computed at the
+  current one, nothing is monitored in between.
+- :class:`Periodic`: send every ``period_s`` (the paper's continuous comparison at 0.01 s, or a
+  slower rate that spends the same bus budget).
+- :class:`EventTriggered`: the classical relative-threshold rule with continuous monitoring
+  (the paper's refs. [8, 9]): send when |omega - v| exceeds delta |v| + epsilon.
+
+Every channel has its own policy instance, so channels trigger asynchronously.  Quantities are in
+the channel's own metric (v_p for pitch channels, the tangential force for the bearing channel;
+see the controller).
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+from typing import Literal
+
+PolicyName = Literal["self", "periodic", "periodic-matched", "event"]
+
+_EPS_T = 1e-9  # tolerance when comparing float instants on the step grid
+
+
+@dataclass(frozen=True)
+class TriggerParams:
+    """Per-channel design parameters of eq. (24) (paper eq. (39): delta 1, epsilon 0.1, D 0.1)."""
+
+    delta: tuple[float, ...] = (1.0,) * 7
+    epsilon: tuple[float, ...] = (0.1,) * 7
+    d: tuple[float, ...] = (0.1,) * 7  # D of eq. (24), per channel, 1/s in the channel's metric
+    period_s: float = 0.01  # periodic baseline period
+    event_delta: tuple[float, ...] = (1.0,) * 7  # event-triggered relative threshold
+    event_epsilon: tuple[float, ...] = (0.1,) * 7  # event-triggered absolute threshold
+    omega_dot_filter_s: float = 0.5  # time constant of the d(omega)/dt estimate at t_k
+
+    def __post_init__(self) -> None:
+        for name in ("delta", "epsilon", "d", "event_delta", "event_epsilon"):
+            vals = getattr(self, name)
+            if len(vals) != 7:
+                raise ValueError(f"{name}: need 7 values (p1..p6, beta6), got {len(vals)}")
+        if not all(0.0 <= x for x in self.delta):
+            raise ValueError("delta: must be >= 0 (paper: 0 < delta < 1 or 1)")
+        if not all(x > 0.0 for x in self.epsilon):
+            raise ValueError("epsilon: must be > 0 (it bounds the inter-event time from below)")
+        if not all(x > 0.0 for x in self.d):
+            raise ValueError("d: must be > 0")
+        if self.period_s <= 0.0:
+            raise ValueError("period_s: must be > 0")
+
+
+class TransmissionPolicy(ABC):
+    """Decides, for one channel, whether to transmit at sim time ``t_s``."""
+
+    @abstractmethod
+    def due(self, t_s: float, error: float, held_mag: float) -> bool:
+        """True if the channel must transmit now.
+
+        ``error`` = |omega(t) - v(t)| in the channel metric, ``held_mag`` = |v(t)| of the value
+        currently held by the thruster.  Only event-triggered policies look at them.
+        """
+
+    @abstractmethod
+    def on_transmit(self, t_s: float, value_mag: float, rate: float) -> None:
+        """The channel transmitted at ``t_s`` a value of magnitude ``value_mag``; ``rate`` is
+        |d(omega)/dt| at that instant."""
+
+
+class SelfTriggered(TransmissionPolicy):
+    """Eq. (23)-(24): t_{k+1} = t_k + (delta |v_p(t_k)| + epsilon) / max(D, |omega-dot(t_k)|)."""
+
+    def __init__(self, delta: float, epsilon: float, d: float) -> None:
+        self.delta, self.epsilon, self.d = delta, epsilon, d
+        self.t_next = 0.0
+
+    def interval(self, value_mag: float, rate: float) -> float:
+        """The inter-event time of eq. (24)."""
+        return (self.delta * value_mag + self.epsilon) / max(self.d, rate)  # eq. (24)
+
+    def due(self, t_s: float, error: float, held_mag: float) -> bool:
+        return t_s >= self.t_next - _EPS_T
+
+    def on_transmit(self, t_s: float, value_mag: float, rate: float) -> None:
+        self.t_next = t_s + self.interval(value_mag, rate)
+
+
+class Periodic(TransmissionPolicy):
+    """Time-triggered: one frame every ``period_s``."""
+
+    def __init__(self, period_s: float) -> None:
+        self.period_s = period_s
+        self.t_next = 0.0
+
+    def due(self, t_s: float, error: float, held_mag: float) -> bool:
+        return t_s >= self.t_next - _EPS_T
+
+    def on_transmit(self, t_s: float, value_mag: float, rate: float) -> None:
+        self.t_next = t_s + self.period_s
+
+
+class EventTriggered(TransmissionPolicy):
+    """Relative threshold with continuous monitoring: send when error > delta |v| + epsilon."""
+
+    def __init__(self, delta: float, epsilon: float) -> None:
+        self.delta, self.epsilon = delta, epsilon
+        self.started = False
+
+    def due(self, t_s: float, error: float, held_mag: float) -> bool:
+        if not self.started:
+            return True
+        return error > self.delta * held_mag + self.epsilon
+
+    def on_transmit(self, t_s: float, value_mag: float, rate: float) -> None:
+        self.started = True
+
+
+def make_policies(name: PolicyName, p: TriggerParams,
+                  period_s: float | None = None) -> list[TransmissionPolicy]:
+    """Seven policies (p1..p6, beta6) of kind ``name``."""
+    if name == "self":
+        return [SelfTriggered(p.delta[i], p.epsilon[i], p.d[i]) for i in range(7)]
+    if name in ("periodic", "periodic-matched"):
+        return [Periodic(period_s if period_s is not None else p.period_s) for _ in range(7)]
+    if name == "event":
+        return [EventTriggered(p.event_delta[i], p.event_epsilon[i]) for i in range(7)]
+    raise ValueError(f"unknown trigger policy {name!r} (self, periodic, periodic-matched, event)")

@@ -1,0 +1,115 @@
+"""One thruster ECU: last received pitch ratio p_s (and bearing, for the azimuth), hysteresis
+(eq. (5), solved exactly per step by dphil.hysteresis), optional pitch-servo and slew rate
+limits, thrust kappa * u_p, feedback on change or at least every ``feedback_period_s``."""
+
+from __future__ import annotations
+
+import math
+
+from dphil.hysteresis import jump
+from dphil.messages import (
+    Command,
+    Heartbeat,
+    Message,
+    NmtState,
+    NodeId,
+    ThrusterFeedback,
+    ThrusterStatus,
+)
+from dphil.nodes.base import Node
+from dphil.plant import wrap_pi
+from dphil.scenario import ProtocolParams
+from dphil.thrusters import ThrusterParams, signed_sqrt
+
+
+class ThrusterEcu(Node):
+    """The ECU of thruster ``number`` (1..6)."""
+
+    def __init__(self, number: int, params: ThrusterParams, protocol: ProtocolParams,
+                 dt_s: float) -> None:
+        super().__init__()
+        self.number = number
+        self.name = f"ecu{number}"
+        self.p = params
+        self.dt = dt_s
+        self.pitch_channel = f"p{number}"
+        self.bearing_channel = f"beta{number}" if params.kind == "azimuth" else None
+        self.p_target = 0.0  # last received p_s
+        self.p_cmd = 0.0  # servo position (follows p_target within the rate limit)
+        self.v = 0.0  # v_p = |p_cmd| p_cmd
+        self.u = 0.0  # u_p, the hysteresis output
+        self.bearing_target = 0.0  # rad
+        self.bearing = 0.0  # rad
+        self.status = ThrusterStatus.READY
+        self.protocol = protocol
+        self._last_fb: tuple[float, float, int] | None = None
+        self._last_fb_k = -(10**9)
+        self._fb_every = max(1, round(protocol.feedback_period_s / dt_s))
+        self._hb_every = max(1, round(protocol.heartbeat_period_s / dt_s))
+        self.node_id = int(NodeId.ecu(number))
+
+    def start(self, n_steps: int) -> None:
+        """Allocate the trace for a run of ``n_steps``."""
+        self.allocate_trace(n_steps, {"v_p": 1, "u_p": 1, "thrust_n": 1, "bearing": 1})
+
+    def handle(self, msg: Message) -> None:
+        if isinstance(msg, Command):
+            if msg.channel == self.pitch_channel:
+                self.p_target = min(1.0, max(-1.0, msg.value))
+            elif msg.channel == self.bearing_channel:
+                self.bearing_target = math.radians(msg.value)
+
+    @property
+    def thrust_n(self) -> float:
+        """Thrust kappa_i u_p, limited to the thruster's capacity."""
+        return self.p.kappa_n * min(1.0, max(-1.0, self.u))
+
+    def _servo(self) -> None:
+        """Move the pitch servo and the azimuth toward their targets; hysteresis on the way."""
+        p = self.p
+        target = self.p_target
+        if p.pitch_rate_per_s > 0.0:
+            step = p.pitch_rate_per_s * self.dt
+            target = self.p_cmd + max(-step, min(step, target - self.p_cmd))
+        if target != self.p_cmd:
+            v_new = abs(target) * target
+            self.u = jump(self.u, self.v, v_new, p.xi, p.zeta, p.k_p)  # eq. (5) along the move
+            self.v = v_new
+            self.p_cmd = target
+        if self.bearing_channel is not None:
+            err = wrap_pi(self.bearing_target - self.bearing)
+            if p.bearing_rate_deg_s > 0.0:
+                step = math.radians(p.bearing_rate_deg_s) * self.dt
+                err = max(-step, min(step, err))
+            self.bearing = wrap_pi(self.bearing + err)
+
+    def step(self, k: int) -> list[Message]:
+        out: list[Message] = []
+        self._servo()
+        thrust = self.thrust_n
+        status = ThrusterStatus.READY
+        if abs(self.u) > 1.0:
+            status |= ThrusterStatus.SATURATED
+        self.status = status
+        bearing_deg = math.degrees(self.bearing)
+        last = self._last_fb
+        if (
+            last is None
+            or abs(thrust - last[0]) > self.protocol.feedback_deadband_n
+            or abs(bearing_deg - last[1]) > 0.01
+            or int(status) != last[2]
+            or k - self._last_fb_k >= self._fb_every
+        ):
+            pitch = max(-1.0, min(1.0, signed_sqrt(self.u)))
+            out.append(ThrusterFeedback(self.number, pitch, thrust, bearing_deg, int(status)))
+            self._last_fb = (thrust, bearing_deg, int(status))
+            self._last_fb_k = k
+        if k % self._hb_every == 0:
+            out.append(Heartbeat(self.node_id, int(NmtState.OPERATIONAL)))
+        tr = self.trace
+        if tr and k < len(tr["v_p"]):
+            tr["v_p"][k] = self.v
+            tr["u_p"][k] = self.u
+            tr["thrust_n"][k] = thrust
+            tr["bearing"][k] = self.bearing
+        return out
