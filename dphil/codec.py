@@ -401,7 +401,8 @@ class Codec:
             return DecodeResult(DecodeStatus.DECODE_ERROR, arb, detail="error frame")
         spec = None if frame.is_extended_id else self._by_id.get(arb)
         if spec is None:
-            return DecodeResult(DecodeStatus.UNKNOWN_ID, arb)
+            detail = "29-bit ID" if frame.is_extended_id else ""
+            return DecodeResult(DecodeStatus.UNKNOWN_ID, arb, detail=detail)
         name = spec.name
         if frame.is_remote_frame:
             return DecodeResult(DecodeStatus.DECODE_ERROR, arb, name, detail="remote frame")

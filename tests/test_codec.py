@@ -1,0 +1,298 @@
+"""Codec: DBC validity, round trips within half a step, never-raising typed decode."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import time
+
+import can
+import cantools
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from dphil import e2e
+from dphil.codec import Codec, DecodeStatus, EncodeError
+from dphil.messages import (
+    CHANNELS,
+    Command,
+    Heartbeat,
+    NmtState,
+    NodeId,
+    PositionMeasurement,
+    SimAck,
+    SimSync,
+    ThrusterFeedback,
+)
+from dphil.resources import dbc_path
+
+CODEC = Codec.from_dbc()
+PITCH_STEP = 1 / 32767
+DEG_STEP = 0.01
+
+
+def fresh() -> Codec:
+    return Codec(CODEC.db)
+
+
+def _angle_diff(a: float, b: float) -> float:
+    return abs((a - b + 180.0) % 360.0 - 180.0)
+
+
+def _roundtrip(msg):
+    tx, rx = fresh(), fresh()
+    res = rx.decode(tx.encode(msg))
+    assert res.status is DecodeStatus.OK, res
+    assert res.message == tx.quantize(msg)
+    return res.message
+
+
+# --- the DBC ---------------------------------------------------------------------------------
+
+
+def test_dbc_loads_strict_and_dumps() -> None:
+    path = dbc_path()
+    assert path.name == "dphil.dbc"
+    db = cantools.database.load_file(str(path), strict=True)
+    out = subprocess.run(
+        [sys.executable, "-m", "cantools", "dump", str(path)],
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout
+    for msg in db.messages:
+        assert msg.name in out
+        assert msg.comment, f"{msg.name} has no CM_ comment"
+        assert msg.length <= 8 and not msg.is_extended_frame
+
+
+def test_id_table_and_channels() -> None:
+    ids = {CODEC.channel_of(i): i for i in range(0x800) if CODEC.channel_of(i)}
+    assert [ids[c] for c in CHANNELS] == list(range(0x101, 0x108))
+    assert ids["sync"] < min(ids[c] for c in CHANNELS) < ids["pos"] < ids["fb1"]
+    assert max(ids[f"fb{i}"] for i in range(1, 7)) < ids["ack_controller"] < ids["hb_controller"]
+    for node in NodeId:
+        assert ids[f"hb_{node.name.lower()}"] == 0x700 + node
+        assert CODEC.is_sim_only(ids[f"ack_{node.name.lower()}"])
+    assert CODEC.is_sim_only(ids["sync"]) and not CODEC.is_sim_only(ids["p1"])
+    assert CODEC.channel_of(0x7FF) is None
+
+
+def test_e2e_fields_in_frame() -> None:
+    frame = fresh().encode(Command("p3", 0.25))
+    assert frame.arbitration_id == 0x103 and frame.dlc == 4
+    assert e2e.crc_ok(0xD103, frame.data)
+    assert e2e.counter_of(frame.data) == 0
+
+
+# --- encode / decode round trips -------------------------------------------------------------
+
+pitch = st.floats(-1.0, 1.0)
+angle = st.floats(-1e4, 1e4)
+
+
+@given(st.sampled_from(CHANNELS[:6]), pitch)
+def test_pitch_roundtrip(channel: str, value: float) -> None:
+    got = _roundtrip(Command(channel, value))
+    assert abs(got.value - value) <= PITCH_STEP / 2 + 1e-12
+
+
+@given(angle)
+def test_bearing_roundtrip(value: float) -> None:
+    got = _roundtrip(Command("beta6", value))
+    assert -180.0 < got.value <= 180.0
+    assert _angle_diff(got.value, value) <= DEG_STEP / 2 + 1e-9
+
+
+@given(
+    st.integers(1, 6),
+    pitch,
+    st.floats(-1.0e6, 1.0e6),
+    angle,
+    st.integers(0, 15),
+)
+def test_feedback_roundtrip(thruster: int, p: float, thrust: float, b: float, status: int) -> None:
+    got = _roundtrip(ThrusterFeedback(thruster, p, thrust, b, status))
+    assert got.thruster == thruster and got.status == status
+    assert abs(got.pitch_ratio - p) <= PITCH_STEP / 2 + 1e-12
+    assert abs(got.thrust_n - thrust) <= 16.0 + 1e-6
+    assert _angle_diff(got.bearing_deg, b) <= DEG_STEP / 2 + 1e-9
+
+
+@given(st.floats(-1310.72, 1310.71), st.floats(-1310.72, 1310.71), angle)
+def test_position_roundtrip(x: float, y: float, psi: float) -> None:
+    got = _roundtrip(PositionMeasurement(x, y, psi))
+    assert abs(got.x_m - x) <= 0.005 + 1e-9 and abs(got.y_m - y) <= 0.005 + 1e-9
+    assert 0.0 <= got.psi_deg < 360.0
+    assert _angle_diff(got.psi_deg, psi) <= DEG_STEP / 2 + 1e-9
+
+
+@given(st.integers(0, 2**32 - 1), st.sampled_from(list(NodeId)), st.sampled_from(list(NmtState)))
+def test_sim_and_heartbeat_roundtrip(step: int, node: NodeId, state: NmtState) -> None:
+    assert _roundtrip(SimSync(step)) == SimSync(step)
+    assert _roundtrip(SimAck(node, step)) == SimAck(int(node), step)
+    assert _roundtrip(Heartbeat(node, state)) == Heartbeat(int(node), int(state))
+
+
+any_msg = st.one_of(
+    st.builds(Command, st.sampled_from(CHANNELS[:6]), pitch),
+    st.builds(Command, st.just("beta6"), angle),
+    st.builds(ThrusterFeedback, st.integers(1, 6), pitch, st.floats(-1e6, 1e6), angle,
+              st.integers(0, 15)),
+    st.builds(PositionMeasurement, st.floats(-1000, 1000), st.floats(-1000, 1000), angle),
+    st.builds(SimSync, st.integers(0, 2**32 - 1)),
+)
+
+
+@given(any_msg)
+def test_quantize_equals_decode_encode_and_is_idempotent(msg) -> None:
+    tx, rx = fresh(), fresh()
+    q = tx.quantize(msg)
+    assert rx.decode(tx.encode(msg)).message == q
+    assert tx.quantize(q) == q
+
+
+@pytest.mark.parametrize(
+    "msg",
+    [
+        Command("p1", 1.0001),
+        Command("p2", float("nan")),
+        Command("beta6", float("inf")),
+        Command("p7", 0.0),
+        ThrusterFeedback(1, 0.0, 1.1e6, 0.0, 0),
+        ThrusterFeedback(1, 0.0, 0.0, 0.0, 16),
+        ThrusterFeedback(7, 0.0, 0.0, 0.0, 0),
+        PositionMeasurement(1400.0, 0.0, 0.0),
+        SimSync(2**32),
+        SimSync(-1),
+        SimAck(0x33, 1),
+        Heartbeat(NodeId.PLANT, 0x42),
+    ],
+)
+def test_encode_rejects_clearly(msg) -> None:
+    codec = fresh()
+    with pytest.raises(EncodeError):
+        codec.encode(msg)
+    with pytest.raises(ValueError):
+        codec.quantize(msg)
+
+
+def test_counter_advances_only_on_success() -> None:
+    codec = fresh()
+    assert e2e.counter_of(codec.encode(Command("p1", 0.0)).data) == 0
+    with pytest.raises(EncodeError):
+        codec.encode(Command("p1", 2.0))
+    assert e2e.counter_of(codec.encode(Command("p1", 0.0)).data) == 1
+    assert e2e.counter_of(codec.encode(Command("p2", 0.0)).data) == 0  # per message
+
+
+# --- receiver classification -----------------------------------------------------------------
+
+
+def test_receiver_statuses_and_stats() -> None:
+    tx, rx = fresh(), fresh()
+    frames = [tx.encode(Command("p1", 0.1 * i)) for i in range(10)]
+    assert rx.decode(frames[0]).status is DecodeStatus.OK
+    rep = rx.decode(frames[0])
+    assert rep.status is DecodeStatus.REPEATED and not rep.ok and rep.message is None
+    lost = rx.decode(frames[3])
+    assert lost.status is DecodeStatus.OK_SOME_LOST and lost.ok and lost.lost == 2
+    assert rx.decode(frames[9]).status is DecodeStatus.WRONG_SEQUENCE
+    bad = can.Message(arbitration_id=0x101, data=bytes(frames[4].data), is_extended_id=False)
+    bad.data[2] ^= 0x01
+    assert rx.decode(bad).status is DecodeStatus.CRC_ERROR
+    assert rx.decode(can.Message(arbitration_id=0x101, data=b"\x00", is_extended_id=False)).status is (
+        DecodeStatus.BAD_LENGTH
+    )
+    assert rx.decode(can.Message(arbitration_id=0x555, data=b"", is_extended_id=False)).status is (
+        DecodeStatus.UNKNOWN_ID
+    )
+    assert rx.decode(can.Message(arbitration_id=0x101, is_extended_id=True, data=b"")).status is (
+        DecodeStatus.UNKNOWN_ID
+    )
+    assert rx.decode(can.Message(is_error_frame=True)).status is DecodeStatus.DECODE_ERROR
+    d = rx.stats.to_dict()
+    assert d["messages"]["Cmd_p1"] == {
+        "BAD_LENGTH": 1, "CRC_ERROR": 1, "OK": 1, "OK_SOME_LOST": 1, "REPEATED": 1,
+        "WRONG_SEQUENCE": 1,
+    }
+    assert d["lost"] == {"Cmd_p1": 2}
+    assert rx.stats.rejected() == 7
+
+
+def _protected(arb_id: int, data_id: int, payload: bytes) -> can.Message:
+    frame = e2e.protect(data_id, bytearray(payload), 0)
+    return can.Message(arbitration_id=arb_id, data=frame, is_extended_id=False)
+
+
+def test_out_of_range_values_not_applied() -> None:
+    rx = fresh()
+    # pitch raw -32768 = -1.00003: representable in 16 bits but outside [-1, 1]
+    res = rx.decode(_protected(0x101, 0xD101, b"\0\0\x00\x80"))
+    assert res.status is DecodeStatus.OUT_OF_RANGE and res.message is None
+    # heading raw 0xFFFF = 655.35 deg
+    res = rx.decode(_protected(0x120, 0xD120, b"\0\0\0\0\0\0\xff\xff"))
+    assert res.status is DecodeStatus.OUT_OF_RANGE
+    res = rx.decode(can.Message(arbitration_id=0x701, data=b"\x42", is_extended_id=False))
+    assert res.status is DecodeStatus.OUT_OF_RANGE
+
+
+def test_remote_frame_rejected() -> None:
+    res = fresh().decode(can.Message(arbitration_id=0x101, is_remote_frame=True, dlc=4, is_extended_id=False))
+    assert res.status is DecodeStatus.DECODE_ERROR and not res.ok
+
+
+@settings(max_examples=400, deadline=None)
+@given(
+    st.sampled_from([*range(0x100, 0x108), 0x010, 0x120, *range(0x181, 0x187), 0x681, 0x696,
+                     0x701, 0x716, 0x000, 0x7FF]),
+    st.binary(max_size=64),
+    st.booleans(),
+    st.booleans(),
+    st.booleans(),
+)
+def test_decoder_never_raises(arb_id: int, data: bytes, ext: bool, rtr: bool, fd: bool) -> None:
+    rx = fresh()
+    msg = can.Message(
+        arbitration_id=arb_id, data=data, is_extended_id=ext, is_remote_frame=rtr, is_fd=fd,
+        check=False,
+    )
+    for _ in range(2):
+        res = rx.decode(msg)
+        assert isinstance(res.status, DecodeStatus)
+        assert res.ok == (res.message is not None)
+
+
+def test_decoder_survives_garbage_objects() -> None:
+    rx = fresh()
+    msg = can.Message(arbitration_id=0x101, data=b"1234", is_extended_id=False)
+    msg.data = None  # type: ignore[assignment]
+    assert rx.decode(msg).status in (DecodeStatus.BAD_LENGTH, DecodeStatus.DECODE_ERROR)
+    assert rx.decode(object()).status is DecodeStatus.DECODE_ERROR  # type: ignore[arg-type]
+
+
+def test_speed() -> None:
+    tx, rx = fresh(), fresh()
+    msg = ThrusterFeedback(3, 0.3, 12345.0, 45.0, 1)
+    n = 2000
+    t0 = time.perf_counter()
+    frames = [tx.encode(msg) for _ in range(n)]
+    t1 = time.perf_counter()
+    for f in frames:
+        rx.decode(f)
+    t2 = time.perf_counter()
+    for _ in range(n):
+        tx.quantize(msg)
+    t3 = time.perf_counter()
+    # generous bounds (shared 2-core machine); typical: ~16, ~11, ~5 us
+    assert (t1 - t0) / n < 100e-6
+    assert (t2 - t1) / n < 100e-6
+    assert (t3 - t2) / n < 40e-6
+
+
+def test_bad_dbc_path_named(tmp_path) -> None:
+    bad = tmp_path / "bad.dbc"
+    bad.write_text("this is not a dbc")
+    with pytest.raises(ValueError, match="bad.dbc"):
+        Codec.from_dbc(bad)
