@@ -300,7 +300,9 @@ class Codec:
         if f.is_int:
             if isinstance(value, bool) or not isinstance(value, int):
                 if not (isinstance(value, float) and value.is_integer()):
-                    raise EncodeError(f"{spec.name}.{f.signal}: {f.attr}={value!r} is not an integer")
+                    raise EncodeError(
+                        f"{spec.name}.{f.signal}: {f.attr}={value!r} is not an integer"
+                    )
                 value = int(value)
             if f.nmt and value not in _NMT_VALUES:
                 raise EncodeError(f"{spec.name}.{f.signal}: {value!r} is not a CANopen NMT state")
@@ -313,7 +315,9 @@ class Codec:
         try:
             x = float(value)
         except (TypeError, ValueError):
-            raise EncodeError(f"{spec.name}.{f.signal}: {f.attr}={value!r} is not a number") from None
+            raise EncodeError(
+                f"{spec.name}.{f.signal}: {f.attr}={value!r} is not a number"
+            ) from None
         if not math.isfinite(x):
             raise EncodeError(f"{spec.name}.{f.signal}: {f.attr}={value!r} is not finite")
         if f.wrap:

@@ -40,7 +40,7 @@ FD frames with BRS the load is an upper bound.
 
 from __future__ import annotations
 
-from enum import Enum
+from enum import StrEnum
 
 import can
 
@@ -50,7 +50,7 @@ _FOOTER_IFS = 3 + 7 + 3  # CRC delimiter, ACK slot, ACK delimiter; EOF; intermis
 _FD_FOOTER_IFS = 2 + 7 + 3  # ACK slot, ACK delimiter; EOF; intermission (CRC delim in CRC field)
 
 
-class Stuffing(str, Enum):
+class Stuffing(StrEnum):
     """How stuff bits are counted."""
 
     NONE = "none"

@@ -138,8 +138,9 @@ def test_sim_and_heartbeat_roundtrip(step: int, node: NodeId, state: NmtState) -
 any_msg = st.one_of(
     st.builds(Command, st.sampled_from(CHANNELS[:6]), pitch),
     st.builds(Command, st.just("beta6"), angle),
-    st.builds(ThrusterFeedback, st.integers(1, 6), pitch, st.floats(-1e6, 1e6), angle,
-              st.integers(0, 15)),
+    st.builds(
+        ThrusterFeedback, st.integers(1, 6), pitch, st.floats(-1e6, 1e6), angle, st.integers(0, 15)
+    ),
     st.builds(PositionMeasurement, st.floats(-1000, 1000), st.floats(-1000, 1000), angle),
     st.builds(SimSync, st.integers(0, 2**32 - 1)),
 )
@@ -202,9 +203,9 @@ def test_receiver_statuses_and_stats() -> None:
     bad = can.Message(arbitration_id=0x101, data=bytes(frames[4].data), is_extended_id=False)
     bad.data[2] ^= 0x01
     assert rx.decode(bad).status is DecodeStatus.CRC_ERROR
-    assert rx.decode(can.Message(arbitration_id=0x101, data=b"\x00", is_extended_id=False)).status is (
-        DecodeStatus.BAD_LENGTH
-    )
+    assert rx.decode(
+        can.Message(arbitration_id=0x101, data=b"\x00", is_extended_id=False)
+    ).status is (DecodeStatus.BAD_LENGTH)
     assert rx.decode(can.Message(arbitration_id=0x555, data=b"", is_extended_id=False)).status is (
         DecodeStatus.UNKNOWN_ID
     )
@@ -214,7 +215,11 @@ def test_receiver_statuses_and_stats() -> None:
     assert rx.decode(can.Message(is_error_frame=True)).status is DecodeStatus.DECODE_ERROR
     d = rx.stats.to_dict()
     assert d["messages"]["Cmd_p1"] == {
-        "BAD_LENGTH": 1, "CRC_ERROR": 1, "OK": 1, "OK_SOME_LOST": 1, "REPEATED": 1,
+        "BAD_LENGTH": 1,
+        "CRC_ERROR": 1,
+        "OK": 1,
+        "OK_SOME_LOST": 1,
+        "REPEATED": 1,
         "WRONG_SEQUENCE": 1,
     }
     assert d["lost"] == {"Cmd_p1": 2}
@@ -239,14 +244,28 @@ def test_out_of_range_values_not_applied() -> None:
 
 
 def test_remote_frame_rejected() -> None:
-    res = fresh().decode(can.Message(arbitration_id=0x101, is_remote_frame=True, dlc=4, is_extended_id=False))
+    res = fresh().decode(
+        can.Message(arbitration_id=0x101, is_remote_frame=True, dlc=4, is_extended_id=False)
+    )
     assert res.status is DecodeStatus.DECODE_ERROR and not res.ok
 
 
 @settings(max_examples=400, deadline=None)
 @given(
-    st.sampled_from([*range(0x100, 0x108), 0x010, 0x120, *range(0x181, 0x187), 0x681, 0x696,
-                     0x701, 0x716, 0x000, 0x7FF]),
+    st.sampled_from(
+        [
+            *range(0x100, 0x108),
+            0x010,
+            0x120,
+            *range(0x181, 0x187),
+            0x681,
+            0x696,
+            0x701,
+            0x716,
+            0x000,
+            0x7FF,
+        ]
+    ),
     st.binary(max_size=64),
     st.booleans(),
     st.booleans(),
@@ -255,7 +274,11 @@ def test_remote_frame_rejected() -> None:
 def test_decoder_never_raises(arb_id: int, data: bytes, ext: bool, rtr: bool, fd: bool) -> None:
     rx = fresh()
     msg = can.Message(
-        arbitration_id=arb_id, data=data, is_extended_id=ext, is_remote_frame=rtr, is_fd=fd,
+        arbitration_id=arb_id,
+        data=data,
+        is_extended_id=ext,
+        is_remote_frame=rtr,
+        is_fd=fd,
         check=False,
     )
     for _ in range(2):
@@ -294,5 +317,5 @@ def test_speed() -> None:
 def test_bad_dbc_path_named(tmp_path) -> None:
     bad = tmp_path / "bad.dbc"
     bad.write_text("this is not a dbc")
-    with pytest.raises(ValueError, match="bad.dbc"):
+    with pytest.raises(ValueError, match=r"bad\.dbc"):
         Codec.from_dbc(bad)

@@ -125,9 +125,10 @@ def test_classical_every_dlc(ext: bool, n: int, mode: str) -> None:
     for can_id, fill in ((0x000, 0x00), (0x7FF, 0xFF), (0x555, 0xAA), (0x0F0, 0x0F)):
         cid = can_id | (0x1ABCD000 if ext else 0)
         data = bytes([fill]) * n
-        assert frame_bits(cid, data, is_extended=ext, stuffing=mode) == ref_classical(
-            cid, data, ext
-        )[mode]
+        assert (
+            frame_bits(cid, data, is_extended=ext, stuffing=mode)
+            == ref_classical(cid, data, ext)[mode]
+        )
 
 
 @pytest.mark.parametrize("ext", [False, True])
