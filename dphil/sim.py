@@ -163,7 +163,8 @@ def simulate(sc: Scenario, trigger: PolicyName = "self", duration_s: float | Non
     """Run scenario ``sc`` in one process with transmission policy ``trigger``.
 
     ``periodic-matched`` first runs the self-triggered scheme to find its frame count, unless
-    ``period_s`` is given.  ``quantize`` passes every message through the wire format.
+    ``period_s`` is given.  Every message passes through ``quantize`` (default: the DBC codec's), so
+    that receivers see exactly the values a CAN frame carries, as in a bus run.
     """
     seed = sc.run.seed if seed is None else seed
     if duration_s is not None:
@@ -181,11 +182,15 @@ def simulate(sc: Scenario, trigger: PolicyName = "self", duration_s: float | Non
         if tap is not None:
             tap(k, sender, msg)
 
+    if quantize is None:
+        from dphil.codec import Codec
+
+        quantize = Codec.from_dbc().quantize  # receivers see exactly what a frame carries
     transport = DirectTransport(loop.nodes, quantize=quantize, tap=count)
     n = sc.run.n_steps
     t0 = time.perf_counter()
     run_loop(loop, sc, transport, n, progress)
     wall = time.perf_counter() - t0
     return RunResult(sc, trigger, seed, n, wall, collect_traces(loop), loop.controller.tx,
-                     counts, period_s if trigger != "self" else None)
+                     counts, period_s if trigger in ("periodic", "periodic-matched") else None)
 

@@ -88,6 +88,14 @@ class ControllerNode(Node):
         sig[6] = beta6
         return sig, u6
 
+    @staticmethod
+    def _law_signals(omega: np.ndarray) -> np.ndarray:
+        """The channel signals of the unsaturated control law (for d(omega)/dt)."""
+        law = np.empty(7)
+        law[:5] = omega[:5]
+        law[5], law[6] = azimuth_polar(float(omega[5]), float(omega[6]))
+        return law
+
     def step(self, k: int) -> list[Message]:
         out: list[Message] = []
         if k % self.hb_every == 0:
@@ -107,13 +115,15 @@ class ControllerNode(Node):
         obs.step(eta, r, tau, f_nn, dt)  # eq. (12)
 
         sig, u6 = self.channel_signals(omega)
-        # d(omega)/dt at t_k: first-order filtered backward difference of each channel signal
+        # d(omega)/dt at t_k: first-order filtered backward difference of the control law
+        # itself (before saturation, so a saturated channel still sees omega move)
+        law = self._law_signals(omega)
         if self._prev_sig is None:
             raw = np.zeros(7)
         else:
-            raw = (sig - self._prev_sig) / dt
-            raw[6] = wrap_pi(float(sig[6] - self._prev_sig[6])) / dt * u6  # tangential
-        self._prev_sig = sig
+            raw = (law - self._prev_sig) / dt
+            raw[6] = wrap_pi(float(law[6] - self._prev_sig[6])) / dt * u6  # tangential
+        self._prev_sig = law
         a = self._rate_a
         self._rate = a * self._rate + (1.0 - a) * np.abs(raw)
 

@@ -1,0 +1,76 @@
+"""``dphil simulate``: the closed loop in one process, one transmission policy on every channel."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from dphil.cli.common import add_output_args, add_scenario_args, scenario_from_args
+from dphil.config import ConfigError
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add the ``simulate`` subcommand."""
+    p = sub.add_parser(
+        "simulate",
+        help="run the closed loop in one process and write summary, time series and plots",
+        description="Run the paper's closed loop (plant, thruster ECUs, NN observer, "
+                    "backstepping controller) in one process. Writes DIR/summary.json, "
+                    "DIR/timeseries.npz, DIR/transmissions.csv and PNG figures.",
+    )
+    add_scenario_args(p)
+    p.add_argument("--trigger", default="self",
+                   choices=["self", "periodic", "periodic-matched", "event"],
+                   help="transmission policy: self-triggered eq. (23)-(24) (default), periodic "
+                        "every step, periodic at the self-triggered frame budget, or "
+                        "relative-threshold event-triggered")
+    p.add_argument("--period", type=float, default=None, metavar="S",
+                   help="period for --trigger periodic / periodic-matched (default: dt, or "
+                        "matched to a self-triggered run)")
+    add_output_args(p)
+    p.set_defaults(func=run)
+
+
+def print_summary(summary: dict, file=sys.stdout) -> None:
+    """Human-readable key figures of a run."""
+    m = summary["metrics"]
+    sk = m["station_keeping"]
+    print(f"scenario {summary['scenario']}  trigger {summary['trigger']}  seed {summary['seed']}  "
+          f"{summary['duration_s']:.0f} s simulated in {summary['wall_s']:.1f} s "
+          f"({summary['realtime_factor']:.0f}x real time)", file=file)
+    print(f"MAE x {m['mae']['x_m']:.3f} m  y {m['mae']['y_m']:.3f} m  "
+          f"psi {m['mae']['psi_deg']:.3f} deg;  last {sk['window_s']:.0f} s RMS position "
+          f"{sk['rms_position_m']:.3f} m, heading {sk['rms_heading_deg']:.3f} deg", file=file)
+    print(f"{'channel':8} {'TC':>7} {'TTI_min s':>10} {'TTI_max s':>10}", file=file)
+    for c in summary["channels"]:
+        lo = "-" if c["tti_min_s"] is None else f"{c['tti_min_s']:.2f}"
+        hi = "-" if c["tti_max_s"] is None else f"{c['tti_max_s']:.2f}"
+        print(f"{c['name']:8} {c['tc']:7d} {lo:>10} {hi:>10}", file=file)
+    print(f"total transmissions {summary['total_transmissions']}", file=file)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the simulation and write its outputs."""
+    from dphil.output import write_run
+    from dphil.progress import progress_bar
+    from dphil.sim import simulate
+
+    try:
+        sc = scenario_from_args(args)
+    except ConfigError as exc:
+        print(f"dphil simulate: {exc}", file=sys.stderr)
+        return 2
+    update, close = progress_bar(sc.run.dt_s, enabled=not (args.quiet or args.json))
+    try:
+        res = simulate(sc, args.trigger, progress=update, period_s=args.period)
+    finally:
+        close()
+    summary = write_run(res, Path(args.out), plots=not args.no_plots)
+    if args.json:
+        print(json.dumps(summary, indent=2))
+    elif not args.quiet:
+        print_summary(summary)
+        print(f"written to {args.out}/")
+    return 0

@@ -1,0 +1,41 @@
+"""Writing a run's results: summary.json, timeseries.npz, transmissions.csv and the figures."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from dphil.sim import RunResult
+
+
+def write_json(path: Path, data: Any) -> Path:
+    """Write ``data`` as indented JSON."""
+    path.write_text(json.dumps(data, indent=2, sort_keys=False) + "\n")
+    return path
+
+
+def write_run(res: RunResult, out: Path, plots: bool = True,
+              extra: dict[str, Any] | None = None) -> dict[str, Any]:
+    """Write everything about run ``res`` into directory ``out``; returns the summary."""
+    out.mkdir(parents=True, exist_ok=True)
+    summary = res.summary()
+    if extra:
+        summary.update(extra)
+    np.savez_compressed(out / "timeseries.npz", t_s=res.time_s,
+                        **{k.replace(".", "__"): v for k, v in res.traces.items()})
+    with open(out / "transmissions.csv", "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["t_s", "channel", "value"])
+        dt = res.scenario.run.dt_s
+        for k, ch, value in res.tx:
+            w.writerow([f"{k * dt:.2f}", ch, repr(value)])
+    if plots:
+        from dphil.plots import run_figures
+
+        summary["figures"] = [p.name for p in run_figures(res, out)]
+    write_json(out / "summary.json", summary)
+    return summary
