@@ -117,7 +117,9 @@ def parse_override(text: str) -> tuple[list[str], Any]:
     import tomllib
 
     if "=" not in text:
-        raise ConfigError(f"override {text!r}: expected KEY=VALUE, e.g. controller.k_v=[0.3,0.3,0.3]")
+        raise ConfigError(
+            f"override {text!r}: expected KEY=VALUE, e.g. controller.k_v=[0.3,0.3,0.3]"
+        )
     key, raw = text.split("=", 1)
     path = [p for p in key.strip().split(".") if p]
     if not path:

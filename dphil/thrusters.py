@@ -53,7 +53,8 @@ def column(t: ThrusterParams, bearing_rad: float = 0.0) -> tuple[float, float, f
     return (c, s, t.x_m * s - t.y_m * c)
 
 
-def config_matrix(thrusters: tuple[ThrusterParams, ...], bearings_rad: tuple[float, ...]) -> np.ndarray:
+def config_matrix(thrusters: tuple[ThrusterParams, ...],
+                  bearings_rad: tuple[float, ...]) -> np.ndarray:
     """Actual T(beta), 3 x n_thrusters (eq. (4)); ``bearings_rad`` per thruster (0 if fixed)."""
     return np.array([column(t, b) for t, b in zip(thrusters, bearings_rad)]).T
 

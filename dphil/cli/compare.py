@@ -76,7 +76,8 @@ def markdown(summaries: dict[str, dict[str, Any]]) -> str:
             row.append(f"{c['tc']} / {_fmt(c['tti_max_s'])} / {_fmt(c['tti_min_s'])}")
         lines.append(f"| {ch} | " + " | ".join(row) + " |")
     tot = [str(summaries[r]["total_transmissions"]) for r in RUNS]
-    lines.append(f"| total | {sum(v[0] for v in PAPER_TABLE3.values())} | " + " | ".join(tot) + " |")
+    paper_total = sum(v[0] for v in PAPER_TABLE3.values())
+    lines.append(f"| total | {paper_total} | " + " | ".join(tot) + " |")
     lines.append("")
     lines.append("## Station keeping over the last 100 s")
     lines.append("")

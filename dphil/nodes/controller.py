@@ -140,10 +140,8 @@ class ControllerNode(Node):
                 pol.on_transmit(t, value_mag, float(self._rate[i]))
                 self.held[i] = sig[i]
                 self.held_mag[i] = value_mag
-                if i == 6:
-                    value = math.degrees(float(sig[6]))
-                else:
-                    value = signed_sqrt(float(sig[i]))  # eq. (31): p = sgn(w) sqrt|w|
+                # eq. (31): p = sgn(w) sqrt|w| on pitch channels; degrees on the bearing
+                value = math.degrees(float(sig[6])) if i == 6 else signed_sqrt(float(sig[i]))
                 out.append(Command(CHANNELS[i], value))
                 self.tx.append((k, CHANNELS[i], value))
 
