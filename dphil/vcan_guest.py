@@ -185,10 +185,11 @@ for m in {mods}; do
     insmod "/lib/modules/$m.ko" || die "insmod $m failed"
 done
 mkdir -p /host /results
-mount -t 9p -o {NINEP_OPTS},ro hostroot /host || die "cannot mount the host root (9p)"
 mount -t 9p -o {NINEP_OPTS} results /results || die "cannot mount the results share (9p)"
 [ -r /results/guest.conf ] || die "no guest.conf in the results share"
 . /results/guest.conf
+mount -t 9p -o "{NINEP_OPTS},ro,cache=$HOST_CACHE" hostroot /host \
+    || die "cannot mount the host root (9p, cache=$HOST_CACHE)"
 mount -t proc proc /host/proc || die "mount /host/proc"
 mount -t sysfs sysfs /host/sys || die "mount /host/sys"
 mount -t devtmpfs devtmpfs /host/dev || die "mount /host/dev"
@@ -262,9 +263,12 @@ def command_script(argv: Sequence[str], env: Mapping[str, str], cwd: str) -> str
     )
 
 
-def guest_conf(share: str, tmp_tmpfs: bool) -> str:
-    """``guest.conf`` sourced by /init: where the share lives and whether /tmp gets a tmpfs."""
-    return f"SHARE={shlex.quote(share)}\nTMP_TMPFS={int(tmp_tmpfs)}\n"
+def guest_conf(share: str, tmp_tmpfs: bool, host_cache: str = "loose") -> str:
+    """``guest.conf`` sourced by /init: share path, tmpfs on /tmp or not, 9p cache mode."""
+    return (
+        f"SHARE={shlex.quote(share)}\nTMP_TMPFS={int(tmp_tmpfs)}\n"
+        f"HOST_CACHE={shlex.quote(host_cache)}\n"
+    )
 
 
 def tmp_is_free(paths: Iterable[str]) -> bool:
@@ -317,6 +321,12 @@ def parse_args(argv: Sequence[str]) -> argparse.Namespace:
     parser.add_argument("--smp", type=int, default=min(2, os.cpu_count() or 1), help="vCPUs")
     parser.add_argument("--accel", choices=("auto", "kvm", "tcg"), default="auto")
     parser.add_argument("--kvm-probe-timeout", type=float, default=15.0)
+    parser.add_argument(
+        "--host-cache",
+        choices=("none", "loose", "mmap"),
+        default="loose",
+        help="9p cache mode of the read-only host root in the guest (loose: faster imports)",
+    )
     parser.add_argument("--keep", action="store_true", help="keep the temp workdir")
     parser.add_argument("--out", type=Path, help="copy the guest's $DPHIL_VCAN_OUT here")
     parser.add_argument(
@@ -765,7 +775,9 @@ def run(args: argparse.Namespace) -> int:
     protected += [env[k] for k in ("VIRTUAL_ENV",) if k in env]
     if os.path.isabs(args.command[0]):
         protected.append(os.path.realpath(args.command[0]))
-    (share / "guest.conf").write_text(guest_conf(share_path, tmp_is_free(protected)))
+    (share / "guest.conf").write_text(
+        guest_conf(share_path, tmp_is_free(protected), args.host_cache)
+    )
     (share / "cmd.sh").write_text(command_script(args.command, env, cwd))
     console_log = workdir / "console.log"
     console_log.write_bytes(b"")
