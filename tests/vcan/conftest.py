@@ -2,7 +2,9 @@
 
 On machines without CAN in the kernel (ours and CI's) these tests only run inside the QEMU
 guest of ``python -m dphil.vcan_guest`` (see ``.ci/vcan`` and docs/vcan.md).  The skip is an
-autouse fixture of this directory, so nothing is registered for the rest of the suite.
+autouse fixture of this directory, so nothing is registered for the rest of the suite.  If
+$DPHIL_VCAN is set (the guest sets it) a missing interface fails instead: a broken guest
+must not pass as "all skipped".
 """
 
 from __future__ import annotations
@@ -34,9 +36,13 @@ def vcan_unavailable_reason() -> str | None:
 
 @pytest.fixture(autouse=True)
 def _require_vcan() -> None:
+    """Skip without vcan; but fail if $DPHIL_VCAN names one (as in the guest) that is absent."""
     reason = vcan_unavailable_reason()
-    if reason is not None:
-        pytest.skip(reason)
+    if reason is None:
+        return
+    if os.environ.get("DPHIL_VCAN"):
+        pytest.fail(f"DPHIL_VCAN is set but: {reason}")
+    pytest.skip(reason)
 
 
 @pytest.fixture
