@@ -1,0 +1,304 @@
+"""Bus-load reports: terminal table, JSON, self-contained HTML with plots, and run comparison.
+
+Why: the figures of :mod:`dphil.busload` are read by people (table, HTML with load per channel,
+load over time and inter-arrival histograms) and by scripts (JSON); comparing a self-triggered
+run against a periodic one is the point of the exercise, so it has its own table.
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import io
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from dphil.busload import BusLoadReport
+
+
+def _f(value: float | None, fmt: str = "{:.2f}") -> str:
+    return "-" if value is None else fmt.format(value)
+
+
+def _ms(value: float | None) -> str:
+    return "-" if value is None else f"{value * 1e3:.2f}"
+
+
+def _ratio(a: float | None, b: float | None) -> float | None:
+    if a is None or b is None or b == 0:
+        return None
+    return a / b
+
+
+def format_table(data: dict[str, Any]) -> str:
+    """Terminal table: one row per CAN ID, then totals with and without sim-only traffic."""
+    w = data["windows_s"][0]
+    lines = [
+        f"bitrate {data['bitrate']:.0f} bit/s, stuffing {data['stuffing']}, "
+        f"duration {data['duration_s']:.3f} s, peak over {w:g} s windows",
+        f"{'ID':>10} {'name':<20} {'chan':<16} {'frames':>8} {'bits':>10} {'fr/s':>8} "
+        f"{'load%':>7} {'peak%':>7} {'min ms':>8} {'mean ms':>8} {'max ms':>8} {'jit ms':>7}",
+    ]
+    for r in data["ids"]:
+        iv = r["interval_s"]
+        mark = "*" if r["sim_only"] else ""
+        lines.append(
+            f"{r['id_hex']:>10} {r['name'][:20]:<20} {(r['channel'] + mark)[:16]:<16} "
+            f"{r['frames']:>8} {r['bits']:>10} {_f(r['frames_per_s'], '{:.1f}'):>8} "
+            f"{_f(r['load_pct']):>7} {_f(r['peak_load_pct']):>7} {_ms(iv['min']):>8} "
+            f"{_ms(iv['mean']):>8} {_ms(iv['max']):>8} {_ms(iv['jitter_s']):>7}"
+        )
+    for label, key in (
+        ("total", "total"),
+        ("operational", "operational"),
+        ("sim only*", "sim_only"),
+    ):
+        t = data[key]
+        peaks = ", ".join(f"{k} {_f(v['load_pct'])}%" for k, v in t["peak"].items())
+        lines.append(
+            f"{label:>12}: {t['frames']} frames, {t['bits']} bits, "
+            f"load {_f(t['load_pct'])}%, peak {peaks}"
+        )
+    lines.append(
+        f"error frames: {data['error_frames']}, bad lines: {data['bad_lines']}, "
+        f"listener errors: {data['listener_errors']}"
+    )
+    return "\n".join(lines)
+
+
+def to_json(data: dict[str, Any]) -> str:
+    """The report as JSON text."""
+    return json.dumps(data, indent=2, allow_nan=False)
+
+
+def compare(a: dict[str, Any], b: dict[str, Any]) -> list[dict[str, Any]]:
+    """Per channel, frames and load of run A and run B side by side with the ratio A / B."""
+    ca = {c["channel"]: c for c in a["channels"]}
+    cb = {c["channel"]: c for c in b["channels"]}
+    order = [c["channel"] for c in a["channels"]] + [
+        c["channel"] for c in b["channels"] if c["channel"] not in ca
+    ]
+    rows = []
+    for name in order:
+        x, y = ca.get(name), cb.get(name)
+        fa = x["frames"] if x else 0
+        fb = y["frames"] if y else 0
+        la = x["load_pct"] if x else 0.0
+        lb = y["load_pct"] if y else 0.0
+        rows.append(
+            {
+                "channel": name,
+                "frames_a": fa,
+                "frames_b": fb,
+                "frames_ratio": _ratio(fa, fb),
+                "load_pct_a": la,
+                "load_pct_b": lb,
+                "load_ratio": _ratio(la, lb),
+            }
+        )
+    for key in ("total", "operational"):
+        ta, tb = a[key], b[key]
+        rows.append(
+            {
+                "channel": f"[{key}]",
+                "frames_a": ta["frames"],
+                "frames_b": tb["frames"],
+                "frames_ratio": _ratio(ta["frames"], tb["frames"]),
+                "load_pct_a": ta["load_pct"],
+                "load_pct_b": tb["load_pct"],
+                "load_ratio": _ratio(ta["load_pct"], tb["load_pct"]),
+            }
+        )
+    return rows
+
+
+def format_comparison(rows: list[dict[str, Any]], label_a: str, label_b: str) -> str:
+    """Terminal table of :func:`compare`."""
+    lines = [
+        f"A = {label_a}",
+        f"B = {label_b}",
+        f"{'channel':<16} {'frames A':>9} {'frames B':>9} {'A/B':>6} "
+        f"{'load% A':>8} {'load% B':>8} {'A/B':>6}",
+    ]
+    for r in rows:
+        lines.append(
+            f"{r['channel'][:16]:<16} {r['frames_a']:>9} {r['frames_b']:>9} "
+            f"{_f(r['frames_ratio']):>6} {_f(r['load_pct_a']):>8} {_f(r['load_pct_b']):>8} "
+            f"{_f(r['load_ratio']):>6}"
+        )
+    return "\n".join(lines)
+
+
+# --- HTML -------------------------------------------------------------------------------------
+
+
+def _png(fig: Any) -> str:
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=90, bbox_inches="tight")
+    import matplotlib.pyplot as plt
+
+    plt.close(fig)
+    return base64.b64encode(buf.getvalue()).decode("ascii")
+
+
+def _plots(report: BusLoadReport) -> list[tuple[str, str]]:
+    """(title, base64 PNG) for load per channel, load over time, inter-arrival histograms."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    data = report.data
+    out = []
+    chans = data["channels"]
+    fig, ax = plt.subplots(figsize=(max(6.0, 0.35 * len(chans) + 2), 3.5))
+    names = [c["channel"] for c in chans]
+    loads = [c["load_pct"] or 0.0 for c in chans]
+    colors = ["tab:gray" if c["sim_only"] else "tab:blue" for c in chans]
+    ax.bar(names, loads, color=colors)
+    ax.set_ylabel("mean load %")
+    ax.set_title(f"Load per channel at {data['bitrate']:.0f} bit/s (grey: simulation only)")
+    ax.tick_params(axis="x", rotation=90)
+    out.append(("Load per channel", _png(fig)))
+
+    if len(report.timeline_t):
+        fig, ax = plt.subplots(figsize=(8, 3))
+        ax.plot(report.timeline_t, report.timeline_load, lw=0.8, label="total")
+        ax.plot(report.timeline_t, report.timeline_operational, lw=0.8, label="operational")
+        bin_s = data.get("timeline", {}).get("bin_s", data["windows_s"][0])
+        ax.set_xlabel("time since start [s]")
+        ax.set_ylabel(f"load % per {bin_s:g} s bin")
+        ax.legend()
+        ax.set_title("Load over time")
+        out.append(("Load over time", _png(fig)))
+
+    hist = [(k, v) for k, v in report.intervals.items() if len(v) > 0]
+    if hist:
+        ncol = 4
+        nrow = (len(hist) + ncol - 1) // ncol
+        fig, axes = plt.subplots(nrow, ncol, figsize=(12, 2.2 * nrow), squeeze=False)
+        for ax, (name, gaps) in zip(axes.flat, hist, strict=False):
+            ax.hist(np.asarray(gaps) * 1e3, bins=40)
+            ax.set_title(name, fontsize=9)
+            ax.tick_params(labelsize=7)
+        for ax in list(axes.flat)[len(hist) :]:
+            ax.axis("off")
+        fig.suptitle("Inter-arrival time histograms [ms]")
+        fig.tight_layout()
+        out.append(("Inter-arrival histograms", _png(fig)))
+    return out
+
+
+def _html_table(headers: list[str], rows: list[list[Any]]) -> str:
+    head = "".join(f"<th>{html.escape(h)}</th>" for h in headers)
+    body = "".join(
+        "<tr>" + "".join(f"<td>{html.escape(str(c))}</td>" for c in row) + "</tr>" for row in rows
+    )
+    return f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>"
+
+
+def render_html(
+    report: BusLoadReport,
+    title: str = "dphil bus load",
+    comparison: tuple[list[dict[str, Any]], str, str] | None = None,
+) -> str:
+    """A self-contained HTML page (plots embedded as base64 PNG)."""
+    d = report.data
+    ids = [
+        [
+            r["id_hex"],
+            r["name"],
+            r["channel"] + (" (sim)" if r["sim_only"] else ""),
+            r["frames"],
+            r["bits"],
+            _f(r["frames_per_s"], "{:.1f}"),
+            _f(r["load_pct"], "{:.3f}"),
+            _f(r["peak_load_pct"], "{:.3f}"),
+            _ms(r["interval_s"]["min"]),
+            _ms(r["interval_s"]["mean"]),
+            _ms(r["interval_s"]["max"]),
+            _ms(r["interval_s"]["jitter_s"]),
+            r.get("TC", ""),
+        ]
+        for r in d["ids"]
+    ]
+    totals = [
+        [
+            key,
+            d[key]["frames"],
+            d[key]["bits"],
+            _f(d[key]["load_pct"], "{:.3f}"),
+            ", ".join(f"{k}: {_f(v['load_pct'], '{:.3f}')}" for k, v in d[key]["peak"].items()),
+        ]
+        for key in ("total", "operational", "sim_only")
+    ]
+    parts = [
+        "<!DOCTYPE html><html><head><meta charset='utf-8'>",
+        f"<title>{html.escape(title)}</title>",
+        "<style>body{font-family:sans-serif;margin:1.5em}table{border-collapse:collapse;"
+        "font-size:0.85em}td,th{border:1px solid #ccc;padding:2px 6px;text-align:right}"
+        "th{background:#eee}img{max-width:100%}</style></head><body>",
+        f"<h1>{html.escape(title)}</h1>",
+        f"<p>Sources: {html.escape(', '.join(d['sources']) or '-')}<br>"
+        f"Nominal bitrate {d['bitrate']:.0f} bit/s; stuffing: {html.escape(d['stuffing_model'])}"
+        f"<br>{html.escape(d['fd_model'])}<br>Duration {d['duration_s']:.3f} s; peak load over "
+        f"sliding windows of {', '.join(f'{w:g} s' for w in d['windows_s'])}.<br>"
+        f"Error frames {d['error_frames']}, bad log lines {d['bad_lines']}.</p>",
+        "<h2>Totals</h2>",
+        _html_table(["traffic", "frames", "bits", "load %", "peak load %"], totals),
+        "<h2>Per CAN ID</h2>",
+        _html_table(
+            [
+                "ID",
+                "name",
+                "channel",
+                "frames",
+                "bits",
+                "frames/s",
+                "load %",
+                "peak %",
+                "min ms",
+                "mean ms",
+                "max ms",
+                "jitter ms",
+                "TC",
+            ],
+            ids,
+        ),
+    ]
+    if comparison is not None:
+        rows, la, lb = comparison
+        parts.append(f"<h2>Comparison: A = {html.escape(la)}, B = {html.escape(lb)}</h2>")
+        parts.append(
+            _html_table(
+                ["channel", "frames A", "frames B", "A/B", "load % A", "load % B", "A/B"],
+                [
+                    [
+                        r["channel"],
+                        r["frames_a"],
+                        r["frames_b"],
+                        _f(r["frames_ratio"]),
+                        _f(r["load_pct_a"], "{:.3f}"),
+                        _f(r["load_pct_b"], "{:.3f}"),
+                        _f(r["load_ratio"]),
+                    ]
+                    for r in rows
+                ],
+            )
+        )
+    for name, png in _plots(report):
+        parts.append(f"<h2>{html.escape(name)}</h2><img alt='{html.escape(name)}' ")
+        parts.append(f"src='data:image/png;base64,{png}'>")
+    if d["bad_line_examples"]:
+        items = "".join(f"<li>{html.escape(x)}</li>" for x in d["bad_line_examples"])
+        parts.append(f"<h2>Bad log lines</h2><ul>{items}</ul>")
+    parts.append("</body></html>")
+    return "\n".join(parts)
+
+
+def write_html(path: str | Path, report: BusLoadReport, **kwargs: Any) -> None:
+    """Write :func:`render_html` to ``path``."""
+    Path(path).write_text(render_html(report, **kwargs), encoding="utf-8")
