@@ -174,13 +174,14 @@ class BusLoadMeter(can.Listener):
             self._error_ts.append(ts)
             return
         if not msg.is_fd:
+            data = bytes(msg.data or b"")
+            if len(data) > 8 or not 0 <= msg.dlc <= 15:
+                raise ValueError(f"classical frame with {len(data)} data bytes, DLC {msg.dlc}")
+            arb = int(msg.arbitration_id)
+            if not 0 <= arb <= (0x1FFFFFFF if msg.is_extended_id else 0x7FF):
+                raise ValueError(f"CAN ID 0x{arb:X} out of range")
             self.add_classical(
-                ts,
-                int(msg.arbitration_id),
-                bool(msg.is_extended_id),
-                bool(msg.is_remote_frame),
-                int(msg.dlc),
-                bytes(msg.data or b""),
+                ts, arb, bool(msg.is_extended_id), bool(msg.is_remote_frame), int(msg.dlc), data
             )
             return
         bits = message_bits(msg, self.stuffing)

@@ -1,0 +1,119 @@
+"""``dphil busload``: table, JSON keys, HTML, --dbc naming, --against, clear errors."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from dphil.cli.main import main
+from dphil.codec import Codec
+from dphil.messages import Command, PositionMeasurement, SimSync
+
+
+def _run_log(path: Path, commands_every: int, steps: int = 50) -> Path:
+    """A small run: sync + position every step, commands every ``commands_every`` steps."""
+    codec = Codec.from_dbc()
+    lines = []
+    for k in range(steps):
+        t = 10.0 + 0.1 * k
+        frames = [
+            codec.encode(SimSync(k), timestamp=t),
+            codec.encode(PositionMeasurement(1.0, 2.0, 3.0), timestamp=t + 0.001),
+        ]
+        if k % commands_every == 0:
+            frames.append(codec.encode(Command("p1", 0.01 * k), timestamp=t + 0.002))
+        for f in frames:
+            lines.append(f"({f.timestamp:.6f}) vcan0 {f.arbitration_id:03X}#{f.data.hex().upper()}")
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def test_json_html_and_table(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    log = _run_log(tmp_path / "st.log", commands_every=5)
+    out, page = tmp_path / "r.json", tmp_path / "r.html"
+    rc = main(
+        [
+            "busload",
+            str(log),
+            "--dbc",
+            "--bitrate",
+            "500000",
+            "--window",
+            "0.2",
+            "--json",
+            str(out),
+            "--html",
+            str(page),
+        ]
+    )
+    assert rc == 0
+    table = capsys.readouterr().out
+    assert "Cmd_p1" in table and "operational" in table
+    data = json.loads(out.read_text())
+    assert data["bitrate"] == 500000 and data["stuffing"] == "exact"
+    assert data["duration_s"] == pytest.approx(4.901)
+    for key in ("frames", "bits", "load_pct", "peak_load_pct"):
+        assert key in data["total"]
+    assert data["windows_s"] == [0.2]
+    ids = {r["arbitration_id"]: r for r in data["ids"]}
+    assert ids[0x101]["name"] == "Cmd_p1" and ids[0x101]["frames"] == 10
+    for key in ("name", "frames", "bits", "load_pct"):
+        assert key in ids[0x101]
+    assert set(ids[0x101]["interval_s"]) >= {"min", "mean", "max"}
+    assert ids[0x101]["interval_s"]["min"] == pytest.approx(0.5)
+    assert data["sim_only"]["frames"] == 50
+    assert data["operational"]["frames"] == data["total"]["frames"] - 50
+    html = page.read_text()
+    assert html.count("data:image/png;base64,") == 3 and "<table>" in html
+
+
+def test_raw_ids_without_dbc(tmp_path: Path) -> None:
+    log = _run_log(tmp_path / "st.log", commands_every=5)
+    out = tmp_path / "r.json"
+    assert main(["busload", str(log), "--stuffing", "worst", "--json", str(out)]) == 0
+    data = json.loads(out.read_text())
+    assert {r["name"] for r in data["ids"]} == {"0x010", "0x101", "0x120"}
+    assert data["stuffing"] == "worst"
+    assert data["sim_only"]["frames"] == 0  # nothing is known to be simulation-only
+
+
+def test_against(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    a = _run_log(tmp_path / "self_triggered.log", commands_every=5)
+    b = _run_log(tmp_path / "periodic.log", commands_every=1)
+    out = tmp_path / "cmp.json"
+    assert main(["busload", str(a), "--dbc", "--against", str(b), "--json", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "A/B" in text and "periodic.log" in text
+    rows = {r["channel"]: r for r in json.loads(out.read_text())["comparison"]}
+    assert (rows["p1"]["frames_a"], rows["p1"]["frames_b"]) == (10, 50)
+    assert rows["p1"]["frames_ratio"] == pytest.approx(0.2)
+    assert rows["pos"]["frames_ratio"] == pytest.approx(1.0)
+
+
+def test_bad_lines_warned_rest_analysed(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    log = _run_log(tmp_path / "st.log", commands_every=5)
+    log.write_text(log.read_text() + "(99.0) vcan0 101#ZZ\nrubbish\n")
+    out = tmp_path / "r.json"
+    assert main(["busload", str(log), "--json", str(out)]) == 0
+    err = capsys.readouterr().err
+    assert "2 bad log line(s)" in err and f"{log}:" in err
+    assert json.loads(out.read_text())["bad_lines"] == 2
+
+
+def test_clear_errors(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["busload", str(tmp_path / "missing.log")]) == 2
+    assert "missing.log" in capsys.readouterr().err
+    log = _run_log(tmp_path / "st.log", commands_every=5)
+    bad_dbc = tmp_path / "x.dbc"
+    bad_dbc.write_text("not a dbc at all")
+    assert main(["busload", str(log), "--dbc", str(bad_dbc)]) == 2
+    assert "x.dbc" in capsys.readouterr().err
+    empty = tmp_path / "empty.log"
+    empty.write_text("garbage\n")
+    assert main(["busload", str(empty)]) == 1
+    with pytest.raises(SystemExit):
+        main(["busload", str(log), "--bitrate", "-5"])
+    with pytest.raises(SystemExit):
+        main(["busload", str(log), "--stuffing", "maybe"])
