@@ -114,7 +114,8 @@ class Allocation:
                 mask[i:i + n] = on
                 i += n
         b = self.b * mask
-        self.b_pinv = np.linalg.pinv(b)  # T^dagger(beta) of eq. (32), q x 3
+        self.mask = mask
+        self.b_pinv = np.linalg.pinv(b) * mask[:, None]  # T^dagger(beta) of eq. (32), q x 3
 
     def desired(self, alpha2: np.ndarray) -> np.ndarray:
         """T^dagger alpha_2: the v_p each equivalent thruster would need at nominal gain."""

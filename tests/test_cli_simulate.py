@@ -1,0 +1,36 @@
+"""``dphil simulate`` and ``dphil compare`` write the documented files and schema."""
+
+import json
+
+from dphil.cli.main import main
+
+
+def test_simulate_writes_summary_timeseries_and_plots(tmp_path):
+    out = tmp_path / "run"
+    assert main(["simulate", "--duration", "20", "--seed", "2", "--out", str(out), "--quiet"]) == 0
+    s = json.loads((out / "summary.json").read_text())
+    assert s["trigger"] == "self" and s["duration_s"] == 20.0 and s["wall_s"] > 0
+    assert set(s["metrics"]["mae"]) == {"x_m", "y_m", "psi_deg"}
+    assert set(s["metrics"]["mai"]) == {"tau_u_N", "tau_v_N", "tau_r_Nm"}
+    assert set(s["metrics"]["mtv"]) == {"tau_u_N", "tau_v_N", "tau_r_Nm"}
+    assert [c["name"] for c in s["channels"]] == ["p1", "p2", "p3", "p4", "p5", "p6", "beta6"]
+    assert all({"tc", "tti_min_s", "tti_max_s"} <= set(c) for c in s["channels"])
+    assert (out / "timeseries.npz").exists() and (out / "transmissions.csv").exists()
+    for name in s["figures"]:
+        assert (out / name).stat().st_size > 1000
+
+
+def test_simulate_rejects_bad_override(tmp_path, capsys):
+    rc = main(["simulate", "--out", str(tmp_path), "--set", "controller.k_vv=1", "--quiet"])
+    assert rc == 2
+    assert "unknown key 'k_vv'" in capsys.readouterr().err
+
+
+def test_compare_writes_tables(tmp_path):
+    out = tmp_path / "cmp"
+    assert main(["compare", "--duration", "10", "--out", str(out), "--quiet", "--no-plots"]) == 0
+    md = (out / "compare.md").read_text()
+    assert "Table 2" in md and "Table 3" in md and "1.4060" in md  # paper's MAE x beside ours
+    data = json.loads((out / "compare.json").read_text())
+    assert set(data) == {"self", "periodic", "periodic-matched", "event"}
+    assert data["periodic"]["channels"][0]["tc"] == 1000

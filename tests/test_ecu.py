@@ -1,0 +1,68 @@
+"""Thruster ECU (firmware_sim): holds p_s, hysteresis per jump, limits, feedback policy."""
+
+import math
+
+import pytest
+
+from dphil import hysteresis
+from dphil.messages import Command, Heartbeat, ThrusterFeedback
+from dphil.scenario import ProtocolParams
+from dphil.thrusters import ThrusterParams
+from firmware_sim.ecu import ThrusterEcu
+
+PARAMS = ThrusterParams("t", "tunnel", 30.0, 0.0, 150e3, xi=1.0, zeta=0.1, k_p=1.5)
+
+
+def feedback(out):
+    return [m for m in out if isinstance(m, ThrusterFeedback)]
+
+
+def test_jump_applies_closed_form_and_holds():
+    ecu = ThrusterEcu(3, PARAMS, ProtocolParams(), 0.01)
+    ecu.step(0)
+    ecu.handle(Command("p3", 0.5))
+    ecu.handle(Command("p2", -1.0))  # another thruster's channel: ignored
+    out = ecu.step(1)
+    u = hysteresis.jump(0.0, 0.0, 0.25, 1.0, 0.1, 1.5)
+    assert ecu.u == pytest.approx(u)
+    assert feedback(out)[0].thrust_n == pytest.approx(150e3 * u)
+    assert feedback(out)[0].pitch_ratio == pytest.approx(math.sqrt(u))
+    for k in range(2, 50):  # held command: output does not move, no new feedback
+        assert not feedback(ecu.step(k))
+    assert ecu.u == pytest.approx(u)
+
+
+def test_periodic_feedback_and_heartbeat():
+    ecu = ThrusterEcu(3, PARAMS, ProtocolParams(feedback_period_s=0.5), 0.01)
+    fb_steps = [k for k in range(200) if feedback(ecu.step(k))]
+    assert fb_steps == [0, 50, 100, 150]
+    hb = [m for m in ThrusterEcu(3, PARAMS, ProtocolParams(), 0.01).step(0)
+          if isinstance(m, Heartbeat)]
+    assert hb and hb[0].node == 0x13
+
+
+def test_pitch_rate_limit_reaches_same_state_as_a_jump():
+    """Rate-independence of eq. (5): a rate-limited ramp ends where the jump ends."""
+    slow = ThrusterParams("t", "tunnel", 30.0, 0.0, 150e3, pitch_rate_per_s=0.1)
+    ecu = ThrusterEcu(3, slow, ProtocolParams(), 0.01)
+    ecu.handle(Command("p3", 0.6))
+    ecu.step(0)
+    assert ecu.p_cmd == pytest.approx(0.001)
+    for k in range(1, 700):
+        ecu.step(k)
+    assert ecu.p_cmd == pytest.approx(0.6)
+    assert ecu.u == pytest.approx(hysteresis.jump(0.0, 0.0, 0.36, 1.0, 0.1, 1.5), abs=1e-9)
+
+
+def test_saturation_and_bearing():
+    az = ThrusterParams("a", "azimuth", 22.0, 0.0, 150e3, bearing_rate_deg_s=10.0)
+    ecu = ThrusterEcu(6, az, ProtocolParams(), 0.01)
+    ecu.handle(Command("p6", 1.0))
+    ecu.handle(Command("beta6", 90.0))
+    out = ecu.step(0)
+    fb = feedback(out)[0]
+    assert abs(fb.thrust_n) <= 150e3
+    assert math.degrees(ecu.bearing) == pytest.approx(0.1)  # 10 deg/s slew
+    for k in range(1, 1000):
+        ecu.step(k)
+    assert math.degrees(ecu.bearing) == pytest.approx(90.0)

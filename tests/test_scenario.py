@@ -1,0 +1,48 @@
+"""Scenario files: every table typed, unknown keys and bad values named."""
+
+from pathlib import Path
+
+import pytest
+
+from dphil.config import ConfigError
+from dphil.scenario import load_scenario
+
+
+def test_paper_scenario_loads_with_eq39_values():
+    sc = load_scenario("paper")
+    assert sc.run.eta_d == (10.0, 10.0, 140.0) and sc.run.n_steps == 30000
+    assert sc.trigger.delta == (1.0,) * 7 and sc.trigger.epsilon == (0.1,) * 7
+    assert sc.controller.sigma == (10.8, 10.8, 14.0, 12.2, 6.3, 4.2, 10.5)
+    assert sc.observer.gamma_w == 0.12 and sc.observer.sigma_w == 1.7
+    assert [t.kind for t in sc.thrusters] == ["main"] * 2 + ["tunnel"] * 3 + ["azimuth"]
+
+
+def test_override():
+    sc = load_scenario("paper", ["controller.k_v=[0.3, 0.3, 0.3]", "run.seed=7"])
+    assert sc.controller.k_v == (0.3, 0.3, 0.3) and sc.run.seed == 7
+
+
+
+
+def test_unknown_key_is_named(tmp_path):
+    p = tmp_path / "bad.toml"
+    p.write_text(Path("scenarios/paper.toml").read_text().replace("k_eta =", "k_etta ="))
+    with pytest.raises(ConfigError, match=r"bad\.toml.*controller.*unknown key 'k_etta'"):
+        load_scenario(str(p))
+
+
+def test_wrong_type_is_named(tmp_path):
+    p = tmp_path / "bad.toml"
+    p.write_text(Path("scenarios/paper.toml").read_text().replace(
+        "duration_s = 300.0", 'duration_s = "long"'))
+    with pytest.raises(ConfigError, match=r"run\.duration_s: expected a number"):
+        load_scenario(str(p))
+
+
+def test_bad_value_is_named():
+    with pytest.raises(ConfigError, match=r"trigger.*epsilon"):
+        load_scenario("paper", ["trigger.epsilon=[0,0,0,0,0,0,0]"])
+    with pytest.raises(ConfigError, match=r"thrusters\[0\]\.kappa_n: expected a number"):
+        load_scenario("paper", ['thrusters=[{name="a", kind="main", x_m=0, y_m=0, kappa_n="x"}]'])
+    with pytest.raises(ConfigError, match="unknown scenario 'nope'"):
+        load_scenario("nope")
