@@ -22,6 +22,7 @@ raises out of :meth:`BusLoadMeter.on_message_received`.
 from __future__ import annotations
 
 import math
+import re
 import threading
 from array import array
 from collections.abc import Iterable
@@ -561,12 +562,69 @@ def read_with_python_can(path: str | Path, meter: BusLoadMeter) -> int:
     return frames
 
 
+class _LineFeed:
+    """Text "file" over a list of lines that remembers the number of the line handed out last."""
+
+    def __init__(self, header: list[str], lines: list[str], start: int) -> None:
+        self._header = list(header)
+        self._lines = lines
+        self.pos = start  # index of the next body line
+        self.closed = False
+
+    def __iter__(self) -> _LineFeed:
+        return self
+
+    def __next__(self) -> str:
+        if self._header:
+            return self._header.pop(0)
+        if self.pos >= len(self._lines):
+            raise StopIteration
+        self.pos += 1
+        return self._lines[self.pos - 1]
+
+    def close(self) -> None:
+        self.closed = True
+
+
+_ASC_DATA_LINE = re.compile(r"^\s*\d+\.\d+\s")
+
+
+def read_asc(path: str | Path, meter: BusLoadMeter) -> int:
+    """Feed a Vector ASC log to ``meter`` through python-can's ASCReader, surviving bad lines.
+
+    python-can's reader stops at a line it cannot parse; here that line is reported as
+    ``file:line``, counted, and reading resumes after it with the same header.
+    """
+    lines = Path(path).read_text(encoding="utf-8", errors="replace").splitlines(keepends=True)
+    first = next((i for i, ln in enumerate(lines) if _ASC_DATA_LINE.match(ln)), len(lines))
+    header, start, frames = lines[:first], first, 0
+    while True:
+        feed = _LineFeed(header, lines, start)
+        try:
+            for msg in can.ASCReader(feed):  # type: ignore[arg-type]
+                try:
+                    meter.add_message(msg)
+                    frames += 1
+                except Exception as exc:
+                    meter.bad_line(f"{path}:{feed.pos}", f"{type(exc).__name__}: {exc}")
+            return frames
+        except Exception as exc:
+            meter.bad_line(f"{path}:{feed.pos}", f"{type(exc).__name__}: {exc}")
+            if feed.pos <= start:  # no progress: give up rather than loop
+                return frames
+            start = feed.pos
+
+
 def analyse_log(
     path: str | Path,
     meter: BusLoadMeter | None = None,
     **kwargs: Any,
 ) -> BusLoadMeter:
-    """Account a whole log file (``.log``: own fast parser; others: python-can) into a meter."""
+    """Account a whole log file into a meter.
+
+    ``.log``: own fast candump parser; ``.asc``: python-can's ASCReader, resumed after bad
+    lines; anything else (``.blf``, ``.trc``, ...): python-can's LogReader.
+    """
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"log file not found: {path}")
@@ -575,6 +633,8 @@ def analyse_log(
     suffixes = [s.lower() for s in path.suffixes]
     if suffixes and suffixes[-1] == ".log":
         read_candump(path, meter)
+    elif suffixes and suffixes[-1] == ".asc":
+        read_asc(path, meter)
     else:
         read_with_python_can(path, meter)
     return meter

@@ -237,17 +237,25 @@ def test_asc_and_blf_through_python_can(tmp_path: Path, suffix: str) -> None:
     assert sum(meter._bits) == sum(message_bits(m) for m in msgs)
 
 
-def test_asc_with_garbage_keeps_what_was_read(tmp_path: Path) -> None:
+def test_asc_bad_lines_reported_and_skipped(tmp_path: Path) -> None:
     path = tmp_path / "g.asc"
+    msgs = [
+        can.Message(timestamp=0.1 * i, arbitration_id=0x101, is_extended_id=False, data=bytes(4))
+        for i in range(10)
+    ]
     with can.Logger(str(path)) as writer:
-        for m in [m for m in _variety(30, seed=7) if not m.is_fd]:
+        for m in msgs:
             writer.on_message_received(m)
-    text = path.read_text().replace(
-        "End TriggerBlock", "   1.000000 1  zz Rx d 8 GG\nEnd TriggerBlock"
-    )
-    path.write_text(text)
+    lines = path.read_text().splitlines()
+    first = next(i for i, ln in enumerate(lines) if ln.strip()[:1].isdigit())
+    lines.insert(first + 3, "   0.350000 1  1zz Rx d 8 GG HH")
+    lines.insert(first + 6, "   0.650000 1  101 Rx d 4 00 0X 00 00")
+    path.write_text("\n".join(lines) + "\n")
     meter = analyse_log(path)
-    assert meter.frames > 0  # what python-can could read is analysed; a failure is reported
+    assert meter.frames == 10
+    assert meter.bad_lines == 2
+    assert meter.bad_line_examples[0].startswith(f"{path}:{first + 4}: ")
+    assert meter.bad_line_examples[1].startswith(f"{path}:{first + 7}: ")
 
 
 def test_missing_log_and_bad_settings(tmp_path: Path) -> None:
