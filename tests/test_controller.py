@@ -22,7 +22,7 @@ def make(**kw):
 
 
 def test_alpha1_is_eq16_with_wrapped_heading():
-    law, eta0 = make(max_speed_mps=0.0)
+    law, _ = make(max_speed_mps=0.0)
     eta = np.array([1.0, 2.0, math.radians(350.0)])
     law.eta_d = np.array([0.0, 0.0, math.radians(10.0)])
     a1 = law.alpha1(eta, None)
@@ -47,7 +47,7 @@ def test_dsc_filter_tracks_alpha1_and_beta1_starts_at_alpha1():
 
 
 def test_alpha2_and_omega_at_zero_velocity_error():
-    law, eta0 = make()
+    law, _ = make()
     eta = np.array([5.0, 5.0, math.radians(150)])
     rt = rotation(eta[2]).T
     for _ in range(50):
@@ -62,7 +62,7 @@ def test_alpha2_and_omega_at_zero_velocity_error():
 
 
 def test_lambda_adapts_up_when_the_ship_lags_and_leaks_back():
-    law, eta0 = make()
+    law, _ = make()
     eta = np.array([0.0, 0.0, math.radians(140)])
     rt = rotation(eta[2]).T
     law.eta_d = eta.copy() + np.array([5.0, 0.0, 0.0])

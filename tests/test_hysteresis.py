@@ -36,7 +36,7 @@ def test_l_term_equals_integral_form_of_eq7():
     xi, zeta, k, u0, v0 = 1.0, 0.1, 1.5, 0.3, -0.2
     for v in (-0.9, -0.5, 0.1, 0.7):
         s = math.copysign(1.0, v - v0)
-        integral, _ = quad(lambda w: (zeta - k) * math.exp(xi * w * s), v0, v)
+        integral, _ = quad(lambda w, s=s: (zeta - k) * math.exp(xi * w * s), v0, v)
         expected = (u0 - k * v0) * math.exp(-xi * (v - v0) * s) + math.exp(-xi * v * s) * integral
         assert h.l_term(v, u0, v0, xi, zeta, k) == pytest.approx(expected, rel=1e-10, abs=1e-12)
 

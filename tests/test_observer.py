@@ -12,7 +12,8 @@ from dphil.plant import Ship, ShipParams, rotation
 def test_rbf_value_at_a_centre_and_nearby():
     net = RbfNetwork(ObserverParams())
     assert net.centers.shape == (25, 3)
-    assert net.centers[0].tolist() == [-2.5, -2.5, -0.6] and net.centers[-1].tolist() == [2.5, 2.5, 0.6]
+    assert net.centers[0].tolist() == [-2.5, -2.5, -0.6]
+    assert net.centers[-1].tolist() == [2.5, 2.5, 0.6]
     x = net.centers[12].copy()  # the middle centre is the origin
     s = net.basis(x)
     assert s[12] == pytest.approx(1.0 / (math.sqrt(2 * math.pi) * 3.0))  # eq. (11) peak

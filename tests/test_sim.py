@@ -61,7 +61,7 @@ def test_paper_scenario_settles(full_runs):
     assert sk["rms_position_m"] < 1.0
     assert sk["rms_heading_deg"] < 2.0
     assert s["bounded"]["finite"]
-    assert 0.5 < s["bounded"]["lambda_hat_min"] and s["bounded"]["lambda_hat_max"] < 5.0
+    assert s["bounded"]["lambda_hat_min"] > 0.5 and s["bounded"]["lambda_hat_max"] < 5.0
     assert s["bounded"]["w_hat_norm_max"] < 1.0
 
 
