@@ -48,7 +48,7 @@ def channel_stats(name: str, times_s: Sequence[float]) -> dict[str, float | int 
     gaps = np.diff(t)
     return {
         "name": name,
-        "tc": int(len(t)),
+        "tc": len(t),
         "tti_min_s": float(gaps.min()) if len(gaps) else None,
         "tti_max_s": float(gaps.max()) if len(gaps) else None,
         "tti_mean_s": float(gaps.mean()) if len(gaps) else None,

@@ -42,7 +42,7 @@ class TriggerParams:
             vals = getattr(self, name)
             if len(vals) != 7:
                 raise ValueError(f"{name}: need 7 values (p1..p6, beta6), got {len(vals)}")
-        if not all(0.0 <= x for x in self.delta):
+        if not all(x >= 0.0 for x in self.delta):
             raise ValueError("delta: must be >= 0 (paper: 0 < delta < 1 or 1)")
         if not all(x > 0.0 for x in self.epsilon):
             raise ValueError("epsilon: must be > 0 (it bounds the inter-event time from below)")
