@@ -13,6 +13,8 @@ import os
 import re
 import shutil
 import signal
+import socket
+import struct
 import subprocess
 import threading
 import time
@@ -22,6 +24,12 @@ from pathlib import Path
 #: Default receive buffer for the tools (candump -r); the kernel default (~212 kB, a few
 #: hundred CAN frames) overflows silently when a reader falls behind a burst.
 RCVBUF = 4 * 1024 * 1024
+
+#: Frame that :meth:`Candump.stop` sends to know that candump has logged everything before
+#: it (29-bit id; left out of the frames that stop() returns).
+SENTINEL_ID = 0x1FFFFFF0
+SENTINEL_DATA = b"dphilEND"
+_CAN_EFF_FLAG = 0x80000000
 
 _CANDUMP_LINE = re.compile(
     r"^\((?P<ts>\d+\.\d+)\)\s+(?P<iface>\S+)\s+(?P<id>[0-9A-Fa-f]+)#(?P<rest>\S*)$"
@@ -101,30 +109,69 @@ def parse_candump_line(line: str) -> LoggedFrame | None:
     )
 
 
+def send_raw(iface: str, arb_id: int, data: bytes, extended: bool = False) -> None:
+    """Send one classic CAN frame with a plain AF_CAN socket (no python-can needed)."""
+    can_id = arb_id | (_CAN_EFF_FLAG if extended else 0)
+    frame = struct.pack("=IB3x8s", can_id, len(data), data.ljust(8, b"\0"))
+    with socket.socket(socket.AF_CAN, socket.SOCK_RAW, socket.CAN_RAW) as sock:
+        sock.bind((iface,))
+        sock.send(frame)
+
+
+def _is_sentinel(frame: LoggedFrame) -> bool:
+    return frame.is_extended_id and frame.arbitration_id == SENTINEL_ID
+
+
 @dataclasses.dataclass
 class Candump:
     """A running ``candump -L`` writing to ``path``; :meth:`stop` ends it and parses the log."""
 
     proc: subprocess.Popen[bytes]
     path: Path
+    iface: str
 
-    def stop(self, timeout: float = 10.0) -> list[LoggedFrame]:
-        """SIGTERM candump (it flushes its log then) and return the frames logged."""
+    def stop(self, timeout: float = 60.0) -> list[LoggedFrame]:
+        """Wait until candump has logged all traffic so far, end it, return the frames.
+
+        candump drops what is still queued on its socket when it gets SIGTERM, so first a
+        sentinel frame is sent (again every 0.2 s) until it shows up in the line-buffered
+        log: everything sent before it has then been written.
+        """
+        deadline = time.monotonic() + timeout
+        seen = False
+        while self.proc.poll() is None and time.monotonic() < deadline:
+            send_raw(self.iface, SENTINEL_ID, SENTINEL_DATA, extended=True)
+            end = time.monotonic() + 0.2
+            while time.monotonic() < end:
+                if _sentinel_logged(self.path):
+                    seen = True
+                    break
+                time.sleep(0.02)
+            if seen:
+                break
         if self.proc.poll() is None:
             self.proc.send_signal(signal.SIGTERM)
         try:
-            self.proc.wait(timeout)
+            self.proc.wait(10)
         except subprocess.TimeoutExpired:
             self.proc.kill()
             self.proc.wait()
-        return read_candump_log(self.path)
+        if not seen:
+            raise TimeoutError(f"candump did not log the sentinel frame within {timeout} s")
+        return [f for f in read_candump_log(self.path) if not _is_sentinel(f)]
 
     def __enter__(self) -> Candump:
         return self
 
     def __exit__(self, *exc: object) -> None:
         if self.proc.poll() is None:
-            self.stop()
+            self.proc.kill()
+            self.proc.wait()
+
+
+def _sentinel_logged(path: Path) -> bool:
+    marker = f"{SENTINEL_ID:08X}#{SENTINEL_DATA.hex().upper()}"
+    return marker in path.read_text(errors="replace")
 
 
 def read_candump_log(path: Path) -> list[LoggedFrame]:
@@ -140,12 +187,17 @@ def read_candump_log(path: Path) -> list[LoggedFrame]:
 
 
 def start_candump(path: Path, iface: str | None = None, rcvbuf: int = RCVBUF) -> Candump:
-    """Start ``candump -L -d -r RCVBUF IFACE > path`` and wait until it listens."""
+    """Start ``candump -L -d -r RCVBUF IFACE > path`` and wait until it listens.
+
+    The log is line-buffered (stdbuf -oL) so that :meth:`Candump.stop` can see its sentinel.
+    """
     candump = require_tool("candump")
+    stdbuf = shutil.which("stdbuf")
+    name = iface or interface()
     out = open(path, "wb")  # noqa: SIM115 - handed to the child, closed below
     try:
         proc = subprocess.Popen(
-            [candump, "-L", "-d", "-r", str(rcvbuf), iface or interface()],
+            [*([stdbuf, "-oL"] if stdbuf else []), candump, "-L", "-d", "-r", str(rcvbuf), name],
             stdout=out,
             stderr=subprocess.STDOUT,
         )
@@ -157,7 +209,7 @@ def start_candump(path: Path, iface: str | None = None, rcvbuf: int = RCVBUF) ->
         proc.kill()
         proc.wait()
         raise
-    return Candump(proc, path)
+    return Candump(proc, path, name)
 
 
 # --------------------------------------------------------------------------- canbusload

@@ -141,8 +141,10 @@ def test_two_processes_exchange_frames_and_candump_logs_them(artefact_dir: Path)
         in_log = [f.data for f in logged if f.arbitration_id == arb_id]
         assert in_log == expected(arb_id, N_FRAMES), f"candump logged {len(in_log)} of {arb_id:#x}"
     assert len(logged) == 2 * N_FRAMES
+    # Kernel receive timestamps: not globally sorted with 2 vCPUs (each CPU stamps its own
+    # sends), but they must all lie within the test's duration.
     stamps = [f.timestamp for f in logged]
-    assert stamps == sorted(stamps)
+    assert max(stamps) - min(stamps) <= elapsed
 
 
 def test_canbusload_counts_the_traffic(artefact_dir: Path) -> None:
