@@ -342,9 +342,12 @@ def parse_args(argv: Sequence[str]) -> argparse.Namespace:
     return args
 
 
+_ESCAPES = re.compile(r"\x1b(\[[0-9;?]*[A-Za-z]|c)")
+
+
 def console_tail(text: str, lines: int = CONSOLE_TAIL_LINES) -> str:
-    """Last ``lines`` lines of the guest console, for error messages."""
-    return "\n".join(text.splitlines()[-lines:])
+    """Last ``lines`` lines of the guest console without terminal escapes, for error messages."""
+    return "\n".join(_ESCAPES.sub("", text).splitlines()[-lines:])
 
 
 def is_static_elf(path: Path) -> bool:
@@ -724,6 +727,9 @@ def boot(
     console.join()
     for tail in tails:
         tail.pump()
+    if probe_timeout is not None and MARK_INIT not in console.times:
+        result.probe_failed = True  # e.g. qemu could not use KVM at all
+        return result
     t_end = time.monotonic()
     times = console.times
     result.timings = {"total": t_end - t0}
@@ -814,7 +820,7 @@ def run(args: argparse.Namespace) -> int:
             )
             if result.probe_failed:
                 log(
-                    f"KVM did not reach /init within {args.kvm_probe_timeout:.0f} s; "
+                    f"KVM did not reach /init (in {args.kvm_probe_timeout:.0f} s); "
                     "falling back to TCG (remembered in the cache)",
                     args.quiet,
                 )
