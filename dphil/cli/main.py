@@ -8,7 +8,9 @@ import sys
 
 #: Subcommand modules under dphil.cli; each defines ``register(subparsers)`` which adds its
 #: parser and sets ``func`` to a callable taking the parsed args and returning an exit code.
-SUBCOMMANDS: tuple[str, ...] = ("simulate", "compare", "busload")
+SUBCOMMANDS: tuple[str, ...] = (
+    "simulate", "compare", "hil", "busload", "controller", "ecu", "plant", "sweep", "report",
+)
 
 
 def build_parser() -> argparse.ArgumentParser:
