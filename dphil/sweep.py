@@ -1,0 +1,377 @@
+"""Parameter sweeps of the self-triggered scheme: a grid over the trigger parameters delta,
+epsilon and D of eq. (24) (the same value on all 7 channels) x seeds x optional sea states.
+
+Why: delta, epsilon and D trade bus load against station keeping; the paper shows one point
+(delta 1, epsilon 0.1, D 0.1).  A sweep shows the whole trade-off and its Pareto front.
+
+Each point is one :func:`dphil.sim.simulate` run, executed by :func:`run_point`, a top-level
+function taking plain data (scenario name or path, override strings, seed, duration) so that it
+pickles to a local process pool or to Dask workers.  Results are sorted by the parameters, so the
+same inputs give the same table whatever the executor and the completion order.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import os
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import asdict, dataclass
+from functools import cache
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from dphil.messages import CHANNELS
+
+#: Nominal bit rate for the bus-load estimate, bit/s.
+BITRATE = 250_000.0
+#: Stuffing model of the estimate: worst case, an upper bound of the real frame length.
+STUFFING = "worst"
+#: The grid parameters, in sort order after the sea state.
+PARAMS = ("delta", "epsilon", "d")
+
+
+@dataclass(frozen=True, order=True)
+class Point:
+    """One grid point; ``hs_m`` None keeps the scenario's sea state.  Sorts by the fields."""
+
+    hs_m: float | None
+    delta: float
+    epsilon: float
+    d: float
+    seed: int
+
+    def overrides(self) -> list[str]:
+        """Scenario overrides for this point (trigger values on all 7 channels)."""
+        out = [f"trigger.{name}=[{', '.join([repr(getattr(self, name))] * len(CHANNELS))}]"
+               for name in PARAMS]
+        if self.hs_m is not None:
+            out.append(f"environment.waves.hs_m={self.hs_m!r}")
+        return out
+
+
+def grid(deltas: Iterable[float], epsilons: Iterable[float], ds: Iterable[float],
+         seeds: Iterable[int], hs: Iterable[float] | None = None) -> list[Point]:
+    """The full grid, sorted, without duplicates."""
+    hs_values: list[float | None] = sorted(set(hs)) if hs else [None]
+    pts = {Point(h, float(de), float(ep), float(d), int(s))
+           for h in hs_values for de in deltas for ep in epsilons for d in ds for s in seeds}
+    return sorted(pts, key=_sort_key)
+
+
+def _sort_key(p: Point) -> tuple:
+    return (-math.inf if p.hs_m is None else p.hs_m, p.delta, p.epsilon, p.d, p.seed)
+
+
+@cache
+def command_frame_bits() -> int:
+    """Bits on the wire of one command frame (DBC Cmd_p1: 11-bit ID, 4 data bytes), worst-case
+    stuffing."""
+    from dphil.codec import Codec
+    from dphil.framebits import frame_bits
+
+    cmsg = Codec.from_dbc().db.get_message_by_name("Cmd_p1")
+    return frame_bits(cmsg.frame_id, bytes(cmsg.length), is_extended=cmsg.is_extended_frame,
+                      stuffing=STUFFING)
+
+
+def busload_pct(frames: int, duration_s: float, bits_per_frame: int | None = None,
+                bitrate: float = BITRATE) -> float:
+    """Mean load in % of ``frames`` command frames over ``duration_s``: bits / (rate x T)."""
+    bits = command_frame_bits() if bits_per_frame is None else bits_per_frame
+    return 100.0 * frames * bits / (bitrate * duration_s)
+
+
+def run_point(scenario: str, overrides: Sequence[str], seed: int,
+              duration_s: float | None = None) -> dict[str, Any]:
+    """Run one self-triggered simulation and return its figures as a flat dict of plain values."""
+    from dphil.scenario import load_scenario
+    from dphil.sim import simulate
+
+    sc = load_scenario(scenario, list(overrides))
+    s = simulate(sc, "self", duration_s=duration_s, seed=seed).summary()
+    m = s["metrics"]
+    sk = m["station_keeping"]
+    row: dict[str, Any] = {
+        "hs_m": sc.environment.waves.hs_m,
+        "duration_s": s["duration_s"],
+        "total_tx": s["total_transmissions"],
+        "busload_pct": busload_pct(s["total_transmissions"], s["duration_s"]),
+        "mae_x_m": m["mae"]["x_m"],
+        "mae_y_m": m["mae"]["y_m"],
+        "mae_psi_deg": m["mae"]["psi_deg"],
+        "rms_position_m": sk["rms_position_m"],
+        "rms_heading_deg": sk["rms_heading_deg"],
+        "mai_tau_u_N": m["mai"]["tau_u_N"],
+        "mai_tau_v_N": m["mai"]["tau_v_N"],
+        "mai_tau_r_Nm": m["mai"]["tau_r_Nm"],
+        "finite": s["bounded"]["finite"],
+    }
+    for c in s["channels"]:
+        row[f"tc_{c['name']}"] = c["tc"]
+    for c in s["channels"]:
+        row[f"tti_min_{c['name']}_s"] = c["tti_min_s"]
+    return row
+
+
+def _resolve(scenario: str) -> str:
+    """A scenario file as an absolute path (workers may run elsewhere); names stay names."""
+    p = Path(scenario)
+    return str(p.resolve()) if p.suffix == ".toml" or p.exists() else scenario
+
+
+def run_sweep(scenario: str, points: Sequence[Point], base_overrides: Sequence[str] = (),
+              duration_s: float | None = None, workers: int | None = None,
+              scheduler: str | None = None,
+              on_done: Callable[[], None] | None = None) -> list[dict[str, Any]]:
+    """Run every point (process pool, or the Dask cluster at ``scheduler``); rows sorted."""
+    scenario = _resolve(scenario)
+    jobs = [(scenario, [*base_overrides, *p.overrides()], p.seed, duration_s) for p in points]
+    results: list[dict[str, Any] | None] = [None] * len(jobs)
+    if scheduler:
+        from dask.distributed import Client, as_completed
+
+        with Client(scheduler) as client:
+            futures = [client.submit(run_point, *job, pure=False) for job in jobs]
+            index = {f.key: i for i, f in enumerate(futures)}
+            for fut in as_completed(futures):
+                results[index[fut.key]] = fut.result()
+                if on_done:
+                    on_done()
+    else:
+        from concurrent.futures import ProcessPoolExecutor, as_completed
+
+        n = max(1, min(workers or os.cpu_count() or 1, len(jobs)))
+        with ProcessPoolExecutor(max_workers=n) as pool:
+            futs = {pool.submit(run_point, *job): i for i, job in enumerate(jobs)}
+            for fut in as_completed(futs):
+                results[futs[fut]] = fut.result()
+                if on_done:
+                    on_done()
+    rows = []
+    for p, r in zip(points, results):
+        assert r is not None
+        rows.append({**asdict(p), **r})  # the run's hs_m replaces None
+    return sort_rows(rows)
+
+
+def sort_rows(rows: Iterable[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Rows in parameter order: sea state, delta, epsilon, D, seed."""
+    return sorted(rows, key=lambda r: (r["hs_m"], r["delta"], r["epsilon"], r["d"], r["seed"]))
+
+
+def aggregate(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Per (sea state, delta, epsilon, D): mean and standard deviation over the seeds."""
+    groups: dict[tuple, list[dict[str, Any]]] = {}
+    for r in rows:
+        groups.setdefault((r["hs_m"], r["delta"], r["epsilon"], r["d"]), []).append(r)
+    out = []
+    for (hs, de, ep, d), rs in sorted(groups.items()):
+        agg: dict[str, Any] = {"hs_m": hs, "delta": de, "epsilon": ep, "d": d, "n_seeds": len(rs)}
+        for key in ("total_tx", "busload_pct", "rms_position_m", "rms_heading_deg"):
+            v = np.array([r[key] for r in rs], dtype=float)
+            agg[f"{key}_mean"] = float(v.mean())
+            agg[f"{key}_std"] = float(v.std(ddof=1)) if len(v) > 1 else 0.0
+        out.append(agg)
+    mark_pareto(out)
+    return out
+
+
+def pareto_front(points: Sequence[tuple[float, float]]) -> list[int]:
+    """Indices of the non-dominated points (both coordinates minimised), by increasing x.
+
+    A point is dominated if another is no worse in both coordinates and better in one; equal
+    points do not dominate each other, so duplicates stay on the front together.
+    """
+    order = sorted(range(len(points)), key=lambda i: (points[i][0], points[i][1]))
+    front: list[int] = []
+    best_y = math.inf
+    for i in order:
+        if points[i][1] < best_y or (front and points[i] == points[front[-1]]):
+            front.append(i)
+            best_y = points[i][1]
+    return front
+
+
+def mark_pareto(agg: list[dict[str, Any]]) -> None:
+    """Set ``pareto`` on each aggregated row: on the front of its sea state (load vs RMS)."""
+    for hs in sorted({a["hs_m"] for a in agg}):
+        rows = [a for a in agg if a["hs_m"] == hs]
+        front = set(pareto_front([(a["total_tx_mean"], a["rms_position_m_mean"]) for a in rows]))
+        for i, a in enumerate(rows):
+            a["pareto"] = i in front
+
+
+# --- outputs ----------------------------------------------------------------------------------
+
+
+def columns() -> list[str]:
+    """Column order of sweep.csv."""
+    return (["hs_m", "delta", "epsilon", "d", "seed", "duration_s", "total_tx", "busload_pct",
+             "mae_x_m", "mae_y_m", "mae_psi_deg", "rms_position_m", "rms_heading_deg",
+             "mai_tau_u_N", "mai_tau_v_N", "mai_tau_r_Nm", "finite"]
+            + [f"tc_{c}" for c in CHANNELS] + [f"tti_min_{c}_s" for c in CHANNELS])
+
+
+def write_csv(path: Path, rows: Sequence[dict[str, Any]]) -> Path:
+    """One row per point, full precision."""
+    with open(path, "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=columns(), extrasaction="ignore")
+        w.writeheader()
+        for r in rows:
+            w.writerow({k: ("" if v is None else v) for k, v in r.items()})
+    return path
+
+
+def _g(x: float | None, digits: int = 3) -> str:
+    return "-" if x is None else f"{x:.{digits}g}" if abs(x) < 1e4 else f"{x:.0f}"
+
+
+def markdown(doc: dict[str, Any]) -> str:
+    """sweep.md: set-up, the Pareto front, the per-parameter means and the per-point table."""
+    bus = doc["bus"]
+    lines = [
+        f"# Sweep of the self-triggered parameters on `{doc['scenario']}`",
+        "",
+        f"{len(doc['points'])} runs of {_g(doc['duration_s'], 4)} s: delta "
+        f"{doc['grid']['delta']}, epsilon {doc['grid']['epsilon']}, D {doc['grid']['d']} (each on "
+        f"all 7 channels), seeds {doc['grid']['seeds']}, Hs {doc['grid']['hs_m'] or 'scenario'}.",
+        "",
+        f"Bus load of the command channels: frames x {bus['bits_per_frame']} bits / "
+        f"({bus['bitrate']:.0f} bit/s x duration); {bus['bits_per_frame']} bits is a command "
+        f"frame (11-bit ID, 4 data bytes) with worst-case stuffing, so the load is an upper "
+        f"bound. Sending all 7 channels every {doc['bus']['period_ref_s']:g} s would be "
+        f"{bus['periodic_ref_pct']:.1f} %. RMS: last 100 s (or the whole run if shorter).",
+        "",
+        "## Pareto front (fewest frames vs smallest RMS position error, mean over seeds)",
+        "",
+        "| Hs m | delta | epsilon | D | frames | load % | RMS pos m | RMS heading deg |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for a in doc["aggregate"]:
+        if a["pareto"]:
+            lines.append(f"| {_g(a['hs_m'])} | {a['delta']:g} | {a['epsilon']:g} | {a['d']:g} | "
+                         f"{a['total_tx_mean']:.0f} | {a['busload_pct_mean']:.3f} | "
+                         f"{a['rms_position_m_mean']:.3f} | {a['rms_heading_deg_mean']:.3f} |")
+    lines += ["", "## Mean over seeds (* on the Pareto front)", "",
+              "| Hs m | delta | epsilon | D | seeds | frames | sd | load % | RMS pos m | sd | "
+              "RMS heading deg |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for a in doc["aggregate"]:
+        star = " *" if a["pareto"] else ""
+        lines.append(f"| {_g(a['hs_m'])} | {a['delta']:g} | {a['epsilon']:g} | {a['d']:g}{star} | "
+                     f"{a['n_seeds']} | {a['total_tx_mean']:.0f} | {a['total_tx_std']:.0f} | "
+                     f"{a['busload_pct_mean']:.3f} | {a['rms_position_m_mean']:.3f} | "
+                     f"{a['rms_position_m_std']:.3f} | {a['rms_heading_deg_mean']:.3f} |")
+    lines += ["", "## Every run", "",
+              "| Hs m | delta | epsilon | D | seed | frames | load % | MAE x m | MAE y m | "
+              "MAE psi deg | RMS pos m | RMS psi deg | MAI u N | MAI v N | MAI r N m | "
+              + " | ".join(f"TC {c}" for c in CHANNELS) + " | "
+              + " | ".join(f"TTI_min {c} s" for c in CHANNELS) + " |",
+              "|" + "---|" * (15 + 2 * len(CHANNELS))]
+    for r in doc["points"]:
+        cells = [_g(r["hs_m"]), f"{r['delta']:g}", f"{r['epsilon']:g}", f"{r['d']:g}",
+                 str(r["seed"]), str(r["total_tx"]), f"{r['busload_pct']:.3f}",
+                 *(f"{r[k]:.3f}" for k in ("mae_x_m", "mae_y_m", "mae_psi_deg",
+                                           "rms_position_m", "rms_heading_deg")),
+                 *(_g(r[k], 4) for k in ("mai_tau_u_N", "mai_tau_v_N", "mai_tau_r_Nm")),
+                 *(str(r[f"tc_{c}"]) for c in CHANNELS),
+                 *(_g(r[f"tti_min_{c}_s"]) for c in CHANNELS)]
+        lines.append("| " + " | ".join(cells) + " |")
+    lines.append("")
+    return "\n".join(lines)
+
+
+def pareto_plot(path: Path, agg: Sequence[dict[str, Any]], duration_s: float,
+                color_by: str = "delta") -> Path:
+    """Frames (bus load) against last-100-s RMS position error, one panel per sea state.
+
+    Points are means over seeds with one-standard-deviation error bars, coloured by ``color_by``
+    (delta or epsilon), the marker shape giving the other parameter; the front is a step line.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    other = "epsilon" if color_by == "delta" else "delta"
+    hs_values = sorted({a["hs_m"] for a in agg})
+    cvals = sorted({a[color_by] for a in agg})
+    mvals = sorted({a[other] for a in agg})
+    markers = "os^Dv<>pX*"
+    cmap = plt.get_cmap("viridis")
+    colours = {v: cmap(i / max(1, len(cvals) - 1)) for i, v in enumerate(cvals)}
+    fig, axes = plt.subplots(1, len(hs_values), figsize=(7.0 * len(hs_values), 5.0),
+                             squeeze=False)
+    for ax, hs in zip(axes[0], hs_values):
+        rows = [a for a in agg if a["hs_m"] == hs]
+        for a in rows:
+            ax.errorbar(a["total_tx_mean"], a["rms_position_m_mean"],
+                        xerr=a["total_tx_std"], yerr=a["rms_position_m_std"],
+                        fmt=markers[mvals.index(a[other]) % len(markers)], ms=7,
+                        color=colours[a[color_by]], ecolor="0.6", elinewidth=0.8, capsize=2)
+        front = sorted((a for a in rows if a["pareto"]), key=lambda a: a["total_tx_mean"])
+        if front:
+            ax.step([a["total_tx_mean"] for a in front], [a["rms_position_m_mean"] for a in front],
+                    where="post", color="crimson", lw=1.2, label="Pareto front")
+            for a in front:
+                ax.annotate(f"D {a['d']:g}", (a["total_tx_mean"], a["rms_position_m_mean"]),
+                            textcoords="offset points", xytext=(5, 4), fontsize=7)
+        for v in cvals:
+            ax.plot([], [], "o", color=colours[v], label=f"{color_by} {v:g}")
+        for i, v in enumerate(mvals):
+            ax.plot([], [], markers[i % len(markers)], color="0.3", label=f"{other} {v:g}")
+        ax.set_xlabel("command frames in the run (bus load)")
+        ax.set_ylabel("RMS position error, last 100 s [m]")
+        ax.set_title(f"Hs {hs:g} m" if len(hs_values) > 1 else "Bus load vs station keeping")
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=7, loc="upper right")
+        k = busload_pct(1, duration_s)  # % per frame
+        sec = ax.secondary_xaxis("top", functions=(lambda f, k=k: f * k, lambda p, k=k: p / k))
+        sec.set_xlabel(f"command-channel load at {BITRATE / 1e3:.0f} kbit/s [%]")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
+
+
+def sweep_document(scenario: str, rows: Sequence[dict[str, Any]], grid_spec: dict[str, Any],
+                   duration_s: float, period_ref_s: float = 0.01) -> dict[str, Any]:
+    """The sweep.json content: set-up, bus-load model, every run, means and the Pareto front."""
+    agg = aggregate(rows)
+    bits = command_frame_bits()
+    per_s = len(CHANNELS) / period_ref_s
+    return {
+        "scenario": scenario,
+        "trigger": "self",
+        "duration_s": duration_s,
+        "grid": grid_spec,
+        "bus": {
+            "bitrate": BITRATE,
+            "stuffing": STUFFING,
+            "bits_per_frame": bits,
+            "frame": "Cmd_p1..Cmd_beta6: 11-bit ID, 4 data bytes",
+            "period_ref_s": period_ref_s,
+            "periodic_ref_pct": 100.0 * per_s * bits / BITRATE,
+        },
+        "points": list(rows),
+        "aggregate": agg,
+        "pareto": [a for a in agg if a["pareto"]],
+    }
+
+
+def write_outputs(out: Path, doc: dict[str, Any], color_by: str = "delta") -> list[Path]:
+    """DIR/sweep.csv, sweep.json, sweep.md and pareto.png."""
+    from dphil.output import write_json
+
+    out.mkdir(parents=True, exist_ok=True)
+    return [write_csv(out / "sweep.csv", doc["points"]),
+            write_json(out / "sweep.json", doc),
+            _write_text(out / "sweep.md", markdown(doc)),
+            pareto_plot(out / "pareto.png", doc["aggregate"], doc["duration_s"], color_by)]
+
+
+def _write_text(path: Path, text: str) -> Path:
+    path.write_text(text)
+    return path
