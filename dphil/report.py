@@ -1,0 +1,248 @@
+"""A self-contained HTML report of a run directory: header, key results beside the paper's Tables 2
+and 3, the figures (Fig. 1, 4a-c, 5, 6, 7) and, when present, the bus load and the comparison.
+
+Why: a run directory holds JSON, NumPy and PNG files; a reviewer wants one page that opens
+anywhere (no network, no extra files), so the images are base64 data URIs and the CSS is inline.
+The bus-load section reuses :mod:`dphil.busload_report`'s page body and plot helpers.
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import json
+import re
+import tempfile
+from pathlib import Path
+from typing import Any
+
+from dphil.busload_report import _f, _html_table, _png
+from dphil.cli.compare import PAPER_TABLE2, PAPER_TABLE3, RUNS
+
+#: Figure file stem prefix -> caption naming the paper's figure.
+CAPTIONS: dict[str, str] = {
+    "fig1": "Fig. 1 - backlash-like hysteresis loops of eq. (5) for v = gamma sin(2.3 t) "
+            "(paper's Figure 1 parameters)",
+    "fig4a": "Fig. 4a - trajectory of the ship in the horizontal plane towards the set point",
+    "fig4b": "Fig. 4b - position and heading eta against the set point eta_d",
+    "fig4c": "Fig. 4c - control forces tau and the environmental load",
+    "fig5": "Fig. 5 - inter-transmission times of the self-triggered channels p1..p6, beta6",
+    "fig6": "Fig. 6 - adaptive parameters lambda-hat",
+    "fig7": "Fig. 7 - hysteresis input, self-triggered input and actual input of thruster 6",
+}
+
+CSS = (
+    "body{font-family:sans-serif;margin:1.5em auto;max-width:70em;color:#222}"
+    "h1{font-size:1.6em}h2{border-bottom:1px solid #ccc;padding-bottom:2px;margin-top:1.6em}"
+    "table{border-collapse:collapse;font-size:0.85em;margin:0.5em 0}"
+    "td,th{border:1px solid #ccc;padding:2px 6px;text-align:right}th{background:#eee}"
+    "td:first-child,th:first-child{text-align:left}"
+    "figure{margin:1em 0}figcaption{font-size:0.9em;color:#444}img{max-width:100%}"
+    ".meta td{text-align:left}.note{font-size:0.85em;color:#555}"
+)
+
+
+def _b64(png: bytes) -> str:
+    return base64.b64encode(png).decode("ascii")
+
+
+def _figure(b64: str, caption: str) -> str:
+    """A PNG (base64) as an inline data URI with its caption."""
+    cap = html.escape(caption)
+    return (f"<figure><img alt='{cap}' src='data:image/png;base64,{b64}'>"
+            f"<figcaption>{cap}</figcaption></figure>")
+
+
+def _num(x: float | None) -> str:
+    """Compact number as in the paper's tables."""
+    if x is None:
+        return "-"
+    if abs(x) >= 1e4:
+        return f"{x:.4g}"
+    return f"{x:.4f}" if abs(x) < 10 else f"{x:.2f}"
+
+
+def _caption(stem: str) -> str:
+    for prefix in sorted(CAPTIONS, key=len, reverse=True):
+        if stem.startswith(prefix):
+            return CAPTIONS[prefix]
+    return stem.replace("_", " ")
+
+
+def _load_json(path: Path) -> Any:
+    return json.loads(path.read_text()) if path.exists() else None
+
+
+def _figure1_png(fig_dir: Path) -> bytes:
+    """The run's Fig. 1 if it has one, else drawn by :func:`dphil.plots.figure1`."""
+    existing = sorted(fig_dir.glob("fig1*.png"))
+    if existing:
+        return existing[0].read_bytes()
+    from dphil.plots import figure1
+
+    with tempfile.TemporaryDirectory() as tmp:
+        return figure1(Path(tmp) / "fig1.png").read_bytes()
+
+
+def header_section(s: dict[str, Any], description: str | None) -> str:
+    """Scenario, trigger, seed, duration, wall time and real-time factor."""
+    rtf = s.get("realtime_factor")
+    rows = [
+        ["scenario", s["scenario"]],
+        ["trigger", s["trigger"] + (f" (period {s['period_s']:g} s)" if s.get("period_s") else "")],
+        ["seed", s["seed"]],
+        ["simulated", f"{s['duration_s']:.1f} s at dt {s['dt_s']:g} s"],
+        ["wall time", f"{s['wall_s']:.2f} s"],
+        ["real-time factor", "-" if rtf is None else f"{rtf:.0f}x"],
+        ["transmissions", f"{s['total_transmissions']} command frames"],
+    ]
+    if description:
+        rows.insert(1, ["description", description])
+    body = "".join(f"<tr><th>{html.escape(k)}</th><td>{html.escape(str(v))}</td></tr>"
+                   for k, v in rows)
+    return f"<table class='meta'>{body}</table>"
+
+
+def results_section(s: dict[str, Any]) -> str:
+    """Station keeping, Table 2 (MAE, MAI, MTV) with the paper's values, boundedness."""
+    m = s["metrics"]
+    sk = m["station_keeping"]
+    parts = [
+        "<h2>Key results</h2>",
+        f"<h3>Station keeping over the last {sk['window_s']:.0f} s</h3>",
+        _html_table(["", "RMS", "max"], [
+            ["position error m", f"{sk['rms_position_m']:.3f}", f"{sk['max_position_m']:.3f}"],
+            ["heading error deg", f"{sk['rms_heading_deg']:.3f}", f"{sk['max_heading_deg']:.3f}"],
+        ]),
+        "<h3>Table 2: performance (paper: proposed algorithm)</h3>",
+        _html_table(["index", "item", "paper", "this run"], [
+            [idx.upper(), item, _num(pv), _num(m[idx][item])]
+            for idx in ("mae", "mai", "mtv") for item, pv in PAPER_TABLE2[idx].items()
+        ]),
+    ]
+    b = s.get("bounded")
+    if b:
+        parts.append(
+            f"<p class='note'>All signals finite: {b['finite']}; lambda-hat in "
+            f"[{b['lambda_hat_min']:.3f}, {b['lambda_hat_max']:.3f}]; max |W-hat| "
+            f"{b['w_hat_norm_max']:.4f}. The paper's values are for its own (unpublished) "
+            f"thruster layout and gains.</p>")
+    return "\n".join(parts)
+
+
+def channel_section(s: dict[str, Any]) -> str:
+    """Table 3: TC, TTI_min, TTI_max per channel, the paper's beside ours."""
+    ours = {c["name"]: c for c in s["channels"]}
+    rows = []
+    for ch, (tc, tmax, tmin) in PAPER_TABLE3.items():
+        c = ours.get(ch, {})
+        rows.append([ch, tc, f"{tmin:.2f}", f"{tmax:.2f}", c.get("tc", "-"),
+                     _f(c.get("tti_min_s")), _f(c.get("tti_max_s"))])
+    rows.append(["total", sum(v[0] for v in PAPER_TABLE3.values()), "", "",
+                 s["total_transmissions"], "", ""])
+    parts = ["<h2>Communication (Table 3)</h2>",
+             _html_table(["channel", "paper TC", "paper TTI_min s", "paper TTI_max s", "TC",
+                          "TTI_min s", "TTI_max s"], rows)]
+    if s.get("frames"):
+        parts.append("<p class='note'>Messages published per node: " + html.escape(
+            ", ".join(f"{k} {v}" for k, v in sorted(s["frames"].items()))) + ".</p>")
+    return "\n".join(parts)
+
+
+def figures_section(fig_dir: Path) -> str:
+    """Fig. 1 and the run's fig*.png, each with a caption naming the paper's figure."""
+    parts = ["<h2>Figures</h2>", _figure(_b64(_figure1_png(fig_dir)), CAPTIONS["fig1"])]
+    for p in sorted(fig_dir.glob("fig*.png")):
+        if not p.stem.startswith("fig1"):
+            parts.append(_figure(_b64(p.read_bytes()), _caption(p.stem)))
+    return "\n".join(parts)
+
+
+def busload_section(data: dict[str, Any]) -> str:
+    """The bus-load report's page body (tables, load per channel) plus the load over time."""
+    from dphil.busload import BusLoadReport
+    from dphil.busload_report import render_html
+
+    page = render_html(BusLoadReport(data), title="Bus load")
+    body = page.split("<body>", 1)[1].rsplit("</body>", 1)[0]
+    body = re.sub(r"<(/?)h[12]>", r"<\1h3>", body)
+    parts = ["<h2>Bus load</h2>", body]
+    tl = data.get("timeline")
+    if tl and tl.get("load_pct"):
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        fig, ax = plt.subplots(figsize=(8, 3))
+        ax.plot([i * tl["bin_s"] for i in range(len(tl["load_pct"]))], tl["load_pct"], lw=0.8)
+        ax.set_xlabel("time since start [s]")
+        ax.set_ylabel(f"load % per {tl['bin_s']:g} s bin")
+        ax.set_title("Load over time")
+        parts.append(_figure(_png(fig), "Bus load over time (all traffic)"))
+    return "\n".join(parts)
+
+
+def compare_section(summaries: dict[str, dict[str, Any]]) -> str:
+    """The self-triggered scheme against the baselines of ``dphil compare``."""
+    rows = []
+    for r in [r for r in RUNS if r in summaries]:
+        s = summaries[r]
+        m = s["metrics"]
+        sk = m["station_keeping"]
+        rows.append([r, s["total_transmissions"], f"{sk['rms_position_m']:.3f}",
+                     f"{sk['rms_heading_deg']:.3f}", *(_num(v) for v in m["mae"].values()),
+                     *(_num(v) for v in m["mtv"].values()), _num(s.get("period_s"))])
+    return "\n".join([
+        "<h2>Self-triggered against baselines</h2>",
+        _html_table(["run", "frames", "RMS pos m", "RMS heading deg", "MAE x m", "MAE y m",
+                     "MAE psi deg", "MTV u N", "MTV v N", "MTV r N m", "period s"], rows),
+    ])
+
+
+def _description(name: str) -> str | None:
+    from dphil.config import ConfigError
+    from dphil.scenario import load_scenario
+
+    try:
+        return load_scenario(name).description or None
+    except ConfigError:
+        return None
+
+
+def render(out_dir: Path, title: str | None = None) -> str:
+    """The report page for run directory ``out_dir`` as HTML text."""
+    out_dir = Path(out_dir)
+    summary = _load_json(out_dir / "summary.json")
+    comparison = _load_json(out_dir / "compare.json")
+    fig_dir = out_dir
+    if summary is None and comparison:  # a `dphil compare` directory: the self run leads
+        summary = comparison.get("self") or next(iter(comparison.values()))
+        fig_dir = out_dir / summary["trigger"]
+    if summary is None:
+        raise FileNotFoundError(f"{out_dir}: no summary.json or compare.json to report on")
+    title = title or (f"dphil run: {summary['scenario']}, {summary['trigger']}-triggered, "
+                      f"seed {summary['seed']}")
+    parts = [
+        "<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'>",
+        f"<title>{html.escape(title)}</title><style>{CSS}</style></head><body>",
+        f"<h1>{html.escape(title)}</h1>",
+        header_section(summary, _description(summary["scenario"])),
+        results_section(summary),
+        channel_section(summary),
+    ]
+    if comparison:
+        parts.append(compare_section(comparison))
+    busload = _load_json(out_dir / "busload.json")
+    if busload:
+        parts.append(busload_section(busload))
+    parts.append(figures_section(fig_dir))
+    parts.append("</body></html>")
+    return "\n".join(parts)
+
+
+def write_report(out_dir: Path, title: str | None = None) -> Path:
+    """Write ``out_dir/report.html`` (self-contained) from what the directory holds."""
+    path = Path(out_dir) / "report.html"
+    path.write_text(render(out_dir, title), encoding="utf-8")
+    return path

@@ -1,0 +1,63 @@
+"""dphil report: one self-contained HTML file from a real run directory."""
+
+from __future__ import annotations
+
+import re
+
+import pytest
+
+from dphil.cli.main import main
+from dphil.report import write_report
+
+
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory):
+    out = tmp_path_factory.mktemp("run")
+    assert main(["simulate", "--duration", "10", "--out", str(out), "--quiet"]) == 0
+    return out
+
+
+def _busload_json(path):
+    from dphil.busload import BusLoadMeter
+    from dphil.busload_report import to_json
+
+    meter = BusLoadMeter()
+    for k in range(200):
+        meter.add_classical(k * 0.01, 0x120, False, False, 8, bytes(8))
+        if k % 10 == 0:
+            meter.add_classical(k * 0.01 + 0.001, 0x101, False, False, 4, bytes(4))
+    path.write_text(to_json(meter.report().data))
+
+
+def test_report_is_self_contained(run_dir):
+    path = write_report(run_dir)
+    assert path == run_dir / "report.html"
+    text = path.read_text()
+    assert not re.search(r"https?://", text)
+    assert "<link" not in text and "<script" not in text
+    assert not re.search(r"src=['\"](?!data:)", text)  # every image is a data URI
+    n_figs = len(list(run_dir.glob("fig*.png")))
+    assert n_figs >= 6
+    assert text.count("src='data:image/png;base64,") == n_figs + 1  # + Fig. 1
+    for caption in ("Fig. 1", "Fig. 4a", "Fig. 4b", "Fig. 4c", "Fig. 5", "Fig. 6", "Fig. 7"):
+        assert caption in text
+    assert "Table 2" in text and "Table 3" in text and "1.4060" in text  # paper MAE x
+    assert "269" in text  # paper TC of p1
+    assert "real-time factor" in text and "<td>paper</td>" in text
+    assert "Bus load" not in text
+
+
+def test_report_cli_with_busload(run_dir, capsys):
+    _busload_json(run_dir / "busload.json")
+    try:
+        assert main(["report", str(run_dir), "--title", "T1"]) == 0
+        text = (run_dir / "report.html").read_text()
+        assert "<title>T1</title>" in text and "Bus load" in text and "Per CAN ID" in text
+        assert not re.search(r"https?://", text)
+    finally:
+        (run_dir / "busload.json").unlink()
+
+
+def test_report_missing_dir(tmp_path, capsys):
+    assert main(["report", str(tmp_path)]) == 2
+    assert "summary.json" in capsys.readouterr().err
