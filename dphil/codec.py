@@ -281,6 +281,15 @@ class Codec:
         spec = self._by_id.get(arbitration_id)
         return bool(spec and spec.sim_only)
 
+    def ids_of(self, cls: type, key: Any = None) -> list[int]:
+        """CAN IDs carrying messages of class ``cls`` (and, if given, of that channel,
+        thruster or node): what a receiver accepts."""
+        return sorted(
+            spec.frame_id
+            for (c, k), spec in self._by_key.items()
+            if c is cls and (key is None or k == key)
+        )
+
     def arbitration_id_of(self, msg: Message) -> int:
         """The CAN ID that carries ``msg``."""
         return self._spec_for(msg).frame_id

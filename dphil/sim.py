@@ -17,14 +17,13 @@ from typing import Any
 import numpy as np
 
 from dphil import metrics
-from dphil.environment import Environment
 from dphil.messages import CHANNELS, Message
 from dphil.nodes.base import Node
 from dphil.nodes.controller import ControllerNode
 from dphil.nodes.plant import PlantNode
 from dphil.scenario import Scenario
 from dphil.transport import DirectTransport, Transport
-from dphil.triggers import PolicyName, make_policies
+from dphil.triggers import PolicyName
 from firmware_sim.ecu import ThrusterEcu
 
 Progress = Callable[[int, int, int], None]  # (step, n_steps, frames sent)
@@ -47,13 +46,12 @@ class Loop:
 def build_loop(sc: Scenario, policy: PolicyName, period_s: float | None = None,
                seed: int | None = None) -> Loop:
     """Nodes of scenario ``sc`` with transmission policy ``policy`` on every channel."""
-    run = sc.run
-    env = Environment(sc.environment, run.seed if seed is None else seed, run.duration_s,
-                      run.dt_s)
-    plant = PlantNode(sc, env)
-    controller = ControllerNode(sc, make_policies(policy, sc.trigger, period_s))
-    ecus = [ThrusterEcu(i + 1, t, sc.protocol, run.dt_s) for i, t in enumerate(sc.thrusters)]
-    return Loop(plant, controller, ecus)
+    from dphil.roles import make_node
+
+    plant = make_node("plant", sc, seed=seed)
+    controller = make_node("controller", sc, policy, period_s)
+    ecus = [make_node(f"ecu{i}", sc) for i in range(1, 7)]
+    return Loop(plant, controller, ecus)  # type: ignore[arg-type]
 
 
 @dataclass

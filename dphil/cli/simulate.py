@@ -18,7 +18,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="run the closed loop in one process and write summary, time series and plots",
         description="Run the paper's closed loop (plant, thruster ECUs, NN observer, "
                     "backstepping controller) in one process. Writes DIR/summary.json, "
-                    "DIR/timeseries.npz, DIR/transmissions.csv and PNG figures.",
+                    "DIR/timeseries.npz, DIR/transmissions.csv, DIR/bus.log (candump format: "
+                    "every frame the run would put on the bus) and PNG figures.",
     )
     add_scenario_args(p)
     p.add_argument("--trigger", default="self",
@@ -30,6 +31,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="period for --trigger periodic / periodic-matched (default: dt, or "
                         "matched to a self-triggered run)")
     add_output_args(p)
+    p.add_argument("--no-bus-log", action="store_true",
+                   help="do not write DIR/bus.log (the frames the run would put on the bus)")
     p.set_defaults(func=run)
 
 
@@ -62,12 +65,19 @@ def run(args: argparse.Namespace) -> int:
     except ConfigError as exc:
         print(f"dphil simulate: {exc}", file=sys.stderr)
         return 2
+    from dphil.buslog import FrameTap
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    tap = FrameTap(out / "bus.log", sc.run.dt_s) if not args.no_bus_log else None
     update, close = progress_bar(sc.run.dt_s, enabled=not (args.quiet or args.json))
     try:
-        res = simulate(sc, args.trigger, progress=update, period_s=args.period)
+        res = simulate(sc, args.trigger, progress=update, period_s=args.period, tap=tap)
     finally:
         close()
-    summary = write_run(res, Path(args.out), plots=not args.no_plots)
+        if tap is not None:
+            tap.close()
+    summary = write_run(res, out, plots=not args.no_plots)
     if args.json:
         print(json.dumps(summary, indent=2))
     elif not args.quiet:

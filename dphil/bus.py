@@ -1,0 +1,163 @@
+"""A node's connection to a python-can bus: open the bus, encode what the node sends, decode and
+check what it receives.
+
+This is the bus transport of dphil: the same node objects as in the in-process simulation,
+with frames in between.  Receiving never raises: an undecodable, corrupted, repeated or
+out-of-range frame is counted in the codec's statistics and dropped; the node never sees it.
+"""
+
+from __future__ import annotations
+
+import errno
+import time
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import can
+
+from dphil.codec import Codec, DecodeResult
+from dphil.messages import Message, SimAck, SimSync
+from dphil.nodes.base import Node
+
+#: bounded retry when the kernel's TX queue is full (ENOBUFS): attempts and pause between
+SEND_RETRIES = 20
+SEND_RETRY_PAUSE_S = 0.0005
+
+
+@dataclass
+class BusInfo:
+    """Which bus was opened, as python-can resolved it (arguments, environment, config files)."""
+
+    interface: str
+    channel: str
+    bitrate: int | None
+    source: str
+
+    def describe(self) -> str:
+        """One line naming the bus, for the log and the operator."""
+        rate = f", bitrate {self.bitrate}" if self.bitrate else ""
+        return f"{self.interface} channel {self.channel}{rate} ({self.source})"
+
+
+def open_bus(interface: str | None, channel: str | None, bitrate: int | None = None,
+             can_filters: list[dict[str, Any]] | None = None, **kwargs: Any) -> tuple[can.BusABC,
+                                                                                     BusInfo]:
+    """Open a python-can bus and say where its configuration came from.
+
+    python-can falls back to CAN_INTERFACE / CAN_CHANNEL and ~/.canrc when an argument is None;
+    the returned :class:`BusInfo` says which bus that actually was.
+    """
+    given = {k: v for k, v in (("interface", interface), ("channel", channel)) if v is not None}
+    source = "command line" if len(given) == 2 else "command line + python-can configuration"
+    cfg = can.util.load_config(config={**given, **({"bitrate": bitrate} if bitrate else {})})
+    if "interface" not in cfg:
+        raise can.CanInterfaceNotImplementedError(
+            "no CAN interface given (use --interface, or set CAN_INTERFACE / ~/.canrc)")
+    extra = dict(kwargs)
+    if cfg["interface"] == "virtual":
+        extra.setdefault("preserve_timestamps", True)
+    bus = can.Bus(interface=cfg["interface"], channel=cfg.get("channel"),
+                  bitrate=cfg.get("bitrate"), can_filters=can_filters, **extra)
+    info = BusInfo(str(cfg["interface"]), str(cfg.get("channel")), cfg.get("bitrate"), source)
+    return bus, info
+
+
+def id_filters(ids: Iterable[int]) -> list[dict[str, Any]]:
+    """python-can acceptance filters for exactly these 11-bit IDs."""
+    return [{"can_id": i, "can_mask": 0x7FF, "extended": False} for i in sorted(set(ids))]
+
+
+@dataclass
+class PortStats:
+    """What a port saw that the codec does not count."""
+
+    sent: int = 0
+    send_retries: int = 0
+    send_failed: int = 0
+    error_frames: int = 0
+    foreign: int = 0  # frames outside the accepted IDs (only if the bus does not filter)
+    lateness_s: list[float] = field(default_factory=list)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"sent": self.sent, "send_retries": self.send_retries,
+                "send_failed": self.send_failed, "error_frames": self.error_frames}
+
+
+class BusPort:
+    """Connects one node to one bus through its own codec (its own counters and checks)."""
+
+    def __init__(self, node: Node, bus: can.BusABC, codec: Codec,
+                 accept: set[int] | None = None) -> None:
+        self.node = node
+        self.bus = bus
+        self.codec = codec
+        self.accept = accept
+        self.stats = PortStats()
+        self.sync: list[SimSync] = []  # lockstep frames, for the driver
+        self.acks: list[SimAck] = []
+
+    def send(self, messages: Sequence[Message], timestamp: float) -> None:
+        """Encode and send; ENOBUFS is retried a bounded number of times, then counted."""
+        for msg in messages:
+            frame = self.codec.encode(msg, timestamp)
+            self.send_frame(frame)
+
+    def send_frame(self, frame: can.Message) -> bool:
+        """Send one frame with bounded retry; False if it could not be sent."""
+        for attempt in range(SEND_RETRIES):
+            try:
+                self.bus.send(frame)
+                self.stats.sent += 1
+                return True
+            except can.CanOperationError as exc:
+                if getattr(exc, "error_code", None) not in (errno.ENOBUFS, None):
+                    break
+                self.stats.send_retries += 1
+                time.sleep(SEND_RETRY_PAUSE_S * (attempt + 1))
+        self.stats.send_failed += 1
+        return False
+
+    def dispatch(self, frame: can.Message) -> DecodeResult | None:
+        """Check and decode one received frame; hand data to the node, lockstep frames to the
+        driver; anything bad is counted and dropped."""
+        if frame.is_error_frame:
+            self.stats.error_frames += 1
+            return None
+        if self.accept is not None and frame.arbitration_id not in self.accept:
+            self.stats.foreign += 1
+            return None
+        res = self.codec.decode(frame)
+        if not res.ok:
+            return res
+        msg = res.message
+        if isinstance(msg, SimSync):
+            self.sync.append(msg)
+        elif isinstance(msg, SimAck):
+            self.acks.append(msg)
+        else:
+            self.node.handle(msg)
+        return res
+
+    def drain(self) -> int:
+        """Dispatch every frame already waiting; returns how many."""
+        n = 0
+        recv = self.bus.recv
+        while True:
+            frame = recv(timeout=0.0)
+            if frame is None:
+                return n
+            self.dispatch(frame)
+            n += 1
+
+    def wait(self, timeout_s: float) -> bool:
+        """Block for one frame (up to ``timeout_s``) and dispatch it; False on timeout."""
+        frame = self.bus.recv(timeout=timeout_s)
+        if frame is None:
+            return False
+        self.dispatch(frame)
+        return True
+
+    def report(self) -> dict[str, Any]:
+        """Port and codec statistics for the summary."""
+        return {"port": self.stats.to_dict(), "decode": self.codec.stats.to_dict()}

@@ -1,0 +1,111 @@
+"""``dphil hil``: the closed loop over a CAN bus, every node a bus node; prints the per-channel
+bus-load table at the end."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from dphil.cli.common import add_output_args, add_scenario_args, scenario_from_args
+from dphil.config import ConfigError
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add the ``hil`` subcommand."""
+    p = sub.add_parser(
+        "hil",
+        help="run controller, thruster ECUs and plant as nodes on a CAN bus (default: virtual)",
+        description="Hardware-in-the-loop run: the controller sends pitch-ratio and bearing "
+                    "frames only at its self-triggered instants, the simulated thruster ECUs "
+                    "apply the hysteresis and report thrust, the plant integrates the ship and "
+                    "sends position and heading. Writes DIR/summary.json (simulate schema plus "
+                    "bus-load totals), DIR/busload.json, DIR/bus.log (candump) and the plots.",
+    )
+    add_scenario_args(p)
+    p.add_argument("--interface", default="virtual", choices=["virtual", "socketcan"],
+                   help="python-can interface (default: virtual, all nodes in this process)")
+    p.add_argument("--channel", default=None,
+                   help="bus channel (default: a private virtual channel, or vcan0)")
+    p.add_argument("--bitrate", type=int, default=250_000,
+                   help="nominal bitrate for bus-load figures, bit/s (default 250000)")
+    p.add_argument("--stuffing", default="exact", choices=["exact", "worst", "none"],
+                   help="bit-stuffing model of the bus-load figures (default exact)")
+    p.add_argument("--mode", default="lockstep", choices=["lockstep", "realtime"],
+                   help="lockstep: plant is time master, deterministic, as fast as possible; "
+                        "realtime: every node on the wall clock")
+    p.add_argument("--processes", action="store_true",
+                   help="run each node as its own OS process (needs socketcan)")
+    p.add_argument("--trigger", default="self",
+                   choices=["self", "periodic", "periodic-matched", "event"],
+                   help="transmission policy of the controller (default self)")
+    p.add_argument("--period", type=float, default=None, metavar="S",
+                   help="period for periodic policies (default dt)")
+    p.add_argument("--timeout", type=float, default=30.0, metavar="S",
+                   help="lockstep: how long a node waits for its next frame (default 30 s)")
+    p.set_defaults(out=None)
+    add_output_args(p, out_required=False)
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the HIL loop and write its outputs."""
+    from dphil.busload_report import format_table, to_json
+    from dphil.hil import HilOptions, run_hil
+    from dphil.output import write_json, write_run
+    from dphil.progress import progress_bar
+
+    try:
+        sc = scenario_from_args(args)
+    except ConfigError as exc:
+        print(f"dphil hil: {exc}", file=sys.stderr)
+        return 2
+    if args.processes and args.interface == "virtual":
+        print("dphil hil: --processes needs a bus that crosses processes "
+              "(--interface socketcan); python-can's virtual bus works within one process",
+              file=sys.stderr)
+        return 2
+    trigger = args.trigger
+    period = args.period
+    if trigger == "periodic-matched" and period is None:
+        print("dphil hil: periodic-matched needs --period (take it from `dphil compare`)",
+              file=sys.stderr)
+        return 2
+    opts = HilOptions(interface=args.interface, channel=args.channel, bitrate=args.bitrate,
+                      mode=args.mode, processes=args.processes, trigger=trigger,
+                      period_s=period, stuffing=args.stuffing, timeout_s=args.timeout)
+    out = Path(args.out) if args.out else Path("out") / "hil"
+    quiet = args.quiet or args.json
+    if not quiet:
+        print(f"dphil hil: {sc.name}, {sc.run.duration_s:g} s, {args.mode}, "
+              f"{args.interface}{' ' + args.channel if args.channel else ''}"
+              f"{', one process per node' if args.processes else ''}", file=sys.stderr)
+    update, close = progress_bar(sc.run.dt_s, enabled=not quiet, desc="hil")
+    try:
+        res = run_hil(sc, opts, out, update)
+    except Exception as exc:  # a node died or timed out: say which, exit non-zero
+        close()
+        print(f"dphil hil: {exc}", file=sys.stderr)
+        return 1
+    finally:
+        close()
+    summary = write_run(res.run, out, plots=not args.no_plots, extra=res.summary())
+    (out / "busload.json").write_text(to_json(res.busload) + "\n")
+    if not args.no_plots:
+        try:
+            from dphil.report import write_report
+
+            write_report(out)
+        except ImportError:
+            pass
+    write_json(out / "summary.json", summary)
+    if args.json:
+        print(json.dumps(summary, indent=2))
+    elif not args.quiet:
+        from dphil.cli.simulate import print_summary
+
+        print_summary(summary)
+        print(format_table(res.busload))
+        print(f"bus: {res.bus.describe()}; written to {out}/")
+    return 0

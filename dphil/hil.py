@@ -1,0 +1,233 @@
+"""``dphil hil``: the closed loop cut at the bus.  Controller, thruster ECUs and plant are bus
+nodes (the same node objects as ``dphil simulate``), every frame is logged in candump format and
+measured by the bus-load engine on the bus itself.
+
+Transports: python-can ``virtual`` with every node in this process (the default; works on every
+machine), or SocketCAN (vcan0, can0) in this process or with each node its own OS process
+(``processes=True``, see dphil.orchestrator).  Time: lockstep (deterministic, as fast as
+possible) or real time (wall clock; lateness of every send is reported).
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+import uuid
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+import can
+
+from dphil.bus import BusInfo, BusPort, id_filters, open_bus
+from dphil.busload import BusLoadMeter, Names
+from dphil.codec import Codec
+from dphil.lockstep import run_inprocess
+from dphil.realtime import lateness_stats, run_realtime
+from dphil.resources import dbc_path
+from dphil.roles import ROLES, accepted_ids, make_node
+from dphil.scenario import Scenario
+from dphil.sim import Loop, RunResult, collect_traces
+from dphil.triggers import PolicyName
+
+Mode = Literal["lockstep", "realtime"]
+
+
+@dataclass
+class HilOptions:
+    """How a HIL run is wired."""
+
+    interface: str = "virtual"
+    channel: str | None = None  # None: a private virtual channel / vcan0 for socketcan
+    bitrate: int = 250_000  # nominal bitrate for the bus-load figures (vcan has none)
+    mode: Mode = "lockstep"
+    processes: bool = False
+    trigger: PolicyName = "self"
+    period_s: float | None = None
+    stuffing: str = "exact"
+    timeout_s: float = 30.0  # lockstep: longest wait for a frame before a node gives up
+    python: str | None = None  # interpreter for node processes (default: this one)
+    extra_env: dict[str, str] = field(default_factory=dict)
+
+    def resolved_channel(self) -> str:
+        """The channel to use: given, or a fresh private virtual channel, or vcan0."""
+        if self.channel:
+            return self.channel
+        return f"dphil-{uuid.uuid4().hex[:8]}" if self.interface == "virtual" else "vcan0"
+
+
+@dataclass
+class HilResult:
+    """A finished HIL run: the simulation-style result plus what the bus saw."""
+
+    run: RunResult
+    busload: dict[str, Any]
+    bus: BusInfo
+    nodes: dict[str, Any]  # per role: port and codec statistics, lateness
+    meter: BusLoadMeter
+
+    def summary(self) -> dict[str, Any]:
+        """The simulate schema plus the bus-load totals and per-node statistics."""
+        s = self.run.summary()
+        b = self.busload
+        s["bus"] = {"interface": self.bus.interface, "channel": self.bus.channel,
+                    "source": self.bus.source}
+        s["busload"] = {
+            "bitrate": b["bitrate"],
+            "stuffing": b["stuffing"],
+            "duration_s": b["duration_s"],
+            "total": _totals(b["total"]),
+            "operational": _totals(b["operational"]),
+            "sim_only": _totals(b["sim_only"]),
+            "channels": [
+                {k: r[k] for k in ("channel", "arbitration_id", "frames", "bits", "load_pct")}
+                for r in b["ids"]
+            ],
+        }
+        s["nodes"] = self.nodes
+        return s
+
+
+def _totals(t: dict[str, Any]) -> dict[str, Any]:
+    peak = max((v["load_pct"] for v in t["peak"].values()), default=None)
+    return {"frames": t["frames"], "bits": t["bits"], "load_pct": t["load_pct"],
+            "peak_load_pct": peak, "peak": t["peak"]}
+
+
+class Monitor(can.Listener):
+    """Logs every frame on the bus (candump format) and feeds the bus-load meter."""
+
+    def __init__(self, log_path: Path | None, channel: str, bitrate: int, stuffing: str) -> None:
+        self.meter = BusLoadMeter(bitrate=bitrate, stuffing=stuffing,
+                                  names=Names.from_dbc(dbc_path()))
+        self.writer = can.CanutilsLogWriter(log_path, channel=channel) if log_path else None
+        self.frames = 0
+
+    def on_message_received(self, msg: can.Message) -> None:
+        self.frames += 1
+        self.meter.on_message_received(msg)
+        if self.writer is not None:
+            self.writer.on_message_received(msg)
+
+    def on_error(self, exc: Exception) -> None:  # never let the notifier thread die
+        self.meter.on_error(exc)
+
+    def stop(self) -> None:
+        if self.writer is not None:
+            self.writer.stop()
+
+
+def _open(opts: HilOptions, channel: str, filters: list[dict[str, Any]] | None
+          ) -> tuple[can.BusABC, BusInfo]:
+    kwargs: dict[str, Any] = {}
+    if opts.interface == "socketcan":
+        kwargs["receive_own_messages"] = False
+    else:
+        # python-can filters a virtual bus in recv(), and recv(timeout=0) then returns None at
+        # the first frame that does not match, leaving the rest queued: filter in the port
+        filters = None
+    return open_bus(opts.interface, channel, None, can_filters=filters, **kwargs)
+
+
+def run_hil(sc: Scenario, opts: HilOptions, out: Path | None = None,
+            progress: Any = None, seed: int | None = None) -> HilResult:
+    """Run scenario ``sc`` over a bus; writes ``out/bus.log`` when ``out`` is given."""
+    if opts.processes:
+        from dphil.orchestrator import run_processes
+
+        return run_processes(sc, opts, out, progress, seed)
+    channel = opts.resolved_channel()
+    n = sc.run.n_steps
+    dt = sc.run.dt_s
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+    mon_bus, info = _open(opts, channel, None)
+    monitor = Monitor(out / "bus.log" if out else None, channel, opts.bitrate, opts.stuffing)
+    ports: list[BusPort] = []
+    try:
+        for role in ROLES:
+            codec = Codec.from_dbc()
+            node = make_node(role, sc, opts.trigger, opts.period_s, seed)
+            accept = accepted_ids(role, codec)
+            bus, _ = _open(opts, channel, id_filters(accept))
+            ports.append(BusPort(node, bus, codec, accept))
+        for p in ports:
+            p.node.start(n)  # type: ignore[attr-defined]
+        t0 = time.perf_counter()
+        if opts.mode == "lockstep":
+            def drain_monitor() -> None:
+                while (m := mon_bus.recv(timeout=0.0)) is not None:
+                    monitor.on_message_received(m)
+
+            run_inprocess(ports, n, dt, drain_monitor, progress)
+            drain_monitor()
+        else:
+            _run_realtime_threads(ports, mon_bus, monitor, n, dt, progress)
+        wall = time.perf_counter() - t0
+    finally:
+        for p in ports:
+            p.bus.shutdown()
+        mon_bus.shutdown()
+        monitor.stop()
+    loop = Loop(ports[0].node, ports[1].node, [p.node for p in ports[2:]])  # type: ignore[arg-type]
+    loop.plant.finish(n)
+    res = RunResult(sc, opts.trigger, sc.run.seed if seed is None else seed, n, wall,
+                    collect_traces(loop), loop.controller.tx,
+                    {p.node.name: p.stats.sent for p in ports}, opts.period_s)
+    nodes = {p.node.name: _node_report(p, opts.mode) for p in ports}
+    return HilResult(res, monitor.meter.report().data, info, nodes, monitor.meter)
+
+
+def _node_report(port: BusPort, mode: str) -> dict[str, Any]:
+    rep = port.report()
+    if mode == "realtime":
+        rep["lateness"] = lateness_stats(port.stats.lateness_s)
+    return rep
+
+
+def _run_realtime_threads(ports: list[BusPort], mon_bus: can.BusABC, monitor: Monitor,
+                          n: int, dt: float, progress: Any) -> None:
+    """Every node in its own thread on the wall clock; the monitor on a notifier thread."""
+    notifier = can.Notifier(mon_bus, [monitor], timeout=0.05)
+    stop = threading.Event()
+    errors: list[BaseException] = []
+    t0 = time.monotonic() + 0.2
+
+    def body(port: BusPort) -> None:
+        try:
+            run_realtime(port, n, dt, t0, stop)
+        except BaseException as exc:  # report, and stop the others
+            errors.append(exc)
+            stop.set()
+
+    threads = [threading.Thread(target=body, args=(p,), name=p.node.name, daemon=True)
+               for p in ports]
+    for th in threads:
+        th.start()
+    try:
+        every = max(1, n // 200)
+        while any(th.is_alive() for th in threads):
+            time.sleep(0.1)
+            if progress is not None:
+                k = min(n - 1, int((time.monotonic() - t0) / dt))
+                if k % every < 10:
+                    progress(max(0, k), n, sum(p.stats.sent for p in ports))
+    except KeyboardInterrupt:
+        stop.set()
+        raise
+    finally:
+        for th in threads:
+            th.join(timeout=5.0)
+        time.sleep(0.05)
+        notifier.stop()
+    if errors:
+        raise RuntimeError(f"a node failed: {errors[0]!r}") from errors[0]
+
+
+def frames_from_log(path: Path, ids: set[int] | None = None) -> list[tuple[float, int, bytes]]:
+    """(timestamp, CAN ID, payload) of the frames in a candump log, optionally only ``ids``."""
+    return [
+        (msg.timestamp, msg.arbitration_id, bytes(msg.data))
+        for msg in can.CanutilsLogReader(str(path))
+        if ids is None or msg.arbitration_id in ids
+    ]

@@ -1,0 +1,141 @@
+"""Lockstep time over a CAN bus: the plant is the time master, sync and ack frames let every node
+advance one step together, as fast as the bus and the CPUs allow, deterministically.
+
+Protocol for step k (t_k = k dt), the same order as the in-process simulation:
+
+1. the plant waits for SimAck(k-1) from every follower, integrates [k-1, k], sends its
+   measurement and then SimSync(k);
+2. the controller, on SimSync(k), steps and sends its commands, then SimAck(controller, k);
+3. each ECU, on SimAck(controller, k), steps and sends its feedback, then SimAck(ecuN, k).
+
+A CAN bus delivers frames in one global order, so everything a node sent before its ack has
+reached the others before the ack does.  When all nodes share one process (the virtual bus), one
+loop steps them in that order and only SimSync is sent; acks are needed only across processes.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Sequence
+
+from dphil.bus import BusPort
+from dphil.messages import NodeId, SimAck, SimSync
+
+Progress = Callable[[int, int, int], None]
+
+
+class LockstepTimeout(RuntimeError):
+    """A node waited too long for the frame that lets it take its next step."""
+
+
+def run_inprocess(ports: Sequence[BusPort], n_steps: int, dt_s: float,
+                  monitor: Callable[[], None] | None = None,
+                  progress: Progress | None = None) -> None:
+    """All nodes in one process on one bus: step them in lockstep order (plant first)."""
+    plant = ports[0]
+    every = max(1, n_steps // 200)
+    for k in range(n_steps):
+        t = k * dt_s
+        for port in ports:
+            port.drain()
+            out = port.node.step(k)
+            if out:
+                port.send(out, t)
+            if port is plant:
+                port.send([SimSync(k)], t)
+        if monitor is not None:
+            monitor()
+        if progress is not None and k % every == 0:
+            progress(k, n_steps, sum(p.stats.sent for p in ports))
+
+
+def _wait_for(port: BusPort, ready: Callable[[], bool], timeout_s: float, what: str) -> None:
+    deadline = time.monotonic() + timeout_s
+    while not ready():
+        left = deadline - time.monotonic()
+        if left <= 0.0:
+            raise LockstepTimeout(f"{port.node.name}: no {what} within {timeout_s:g} s")
+        port.wait(min(left, 0.5))
+
+
+def run_master(port: BusPort, followers: Sequence[int], n_steps: int, dt_s: float,
+               timeout_s: float = 30.0, progress: Progress | None = None) -> None:
+    """The plant's loop: waits for every follower's ack of step k-1 before step k."""
+    expected = set(followers)
+    acked: dict[int, set[int]] = {}
+    every = max(1, n_steps // 200)
+
+    def collect() -> None:
+        for ack in port.acks:
+            acked.setdefault(ack.step, set()).add(ack.node)
+        port.acks.clear()
+
+    for k in range(n_steps):
+        if k > 0:
+            def done(k: int = k) -> bool:
+                collect()
+                return expected <= acked.get(k - 1, set())
+
+            missing = lambda k=k: sorted(expected - acked.get(k - 1, set()))  # noqa: E731
+            try:
+                _wait_for(port, done, timeout_s, f"ack of step {k - 1}")
+            except LockstepTimeout as exc:
+                names = ", ".join(f"0x{n:02X}" for n in missing())
+                raise LockstepTimeout(f"{exc} (missing from node {names})") from None
+            acked.pop(k - 1, None)
+        port.drain()
+        t = k * dt_s
+        out = port.node.step(k)
+        if out:
+            port.send(out, t)
+        port.send([SimSync(k)], t)
+        if progress is not None and k % every == 0:
+            progress(k, n_steps, port.stats.sent)
+    # wait for the last step's acks so that every frame of the run is on the bus
+    _wait_for(port, lambda: (collect(), expected <= acked.get(n_steps - 1, set()))[1],
+              timeout_s, f"ack of step {n_steps - 1}")
+
+
+def run_follower(port: BusPort, node_id: int, n_steps: int, dt_s: float,
+                 trigger_node: int | None, timeout_s: float = 30.0) -> None:
+    """A follower's loop: step k on SimSync(k) (controller) or on the controller's ack of k
+    (ECUs, ``trigger_node`` = the controller's node ID); then ack step k."""
+    for k in range(n_steps):
+        if trigger_node is None:
+            def ready(k: int = k) -> bool:
+                return _take_sync(port, k)
+
+            what = f"sync of step {k}"
+        else:
+            def ready(k: int = k) -> bool:
+                return _take_ack(port, trigger_node, k)
+
+            what = f"ack of step {k} from node 0x{trigger_node:02X}"
+        _wait_for(port, ready, timeout_s, what)
+        t = k * dt_s
+        out = port.node.step(k)
+        if out:
+            port.send(out, t)
+        port.send([SimAck(node_id, k)], t)
+
+
+def _take_sync(port: BusPort, k: int) -> bool:
+    for i, s in enumerate(port.sync):
+        if s.step == k:
+            del port.sync[: i + 1]
+            return True
+    return False
+
+
+def _take_ack(port: BusPort, node: int, k: int) -> bool:
+    for i, a in enumerate(port.acks):
+        if a.node == node and a.step == k:
+            del port.acks[: i + 1]
+            return True
+    return False
+
+
+#: which frame lets each follower role take its step
+TRIGGER_OF_ROLE: dict[str, int | None] = {"controller": None}
+for _n in range(1, 7):
+    TRIGGER_OF_ROLE[f"ecu{_n}"] = int(NodeId.CONTROLLER)
