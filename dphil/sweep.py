@@ -247,14 +247,13 @@ def markdown(doc: dict[str, Any]) -> str:
         "",
         "## Pareto front (fewest frames vs smallest RMS position error, mean over seeds)",
         "",
-        "| Hs m | delta | epsilon | D | frames | load % | RMS pos m | RMS heading deg |",
-        "|---|---|---|---|---|---|---|---|",
+        "| # | Hs m | delta | epsilon | D | frames | load % | RMS pos m | RMS heading deg |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
-    for a in doc["aggregate"]:
-        if a["pareto"]:
-            lines.append(f"| {_g(a['hs_m'])} | {a['delta']:g} | {a['epsilon']:g} | {a['d']:g} | "
-                         f"{a['total_tx_mean']:.0f} | {a['busload_pct_mean']:.3f} | "
-                         f"{a['rms_position_m_mean']:.3f} | {a['rms_heading_deg_mean']:.3f} |")
+    for i, a in enumerate(doc["pareto"], 1):
+        lines.append(f"| {i} | {_g(a['hs_m'])} | {a['delta']:g} | {a['epsilon']:g} | {a['d']:g} | "
+                     f"{a['total_tx_mean']:.0f} | {a['busload_pct_mean']:.3f} | "
+                     f"{a['rms_position_m_mean']:.3f} | {a['rms_heading_deg_mean']:.3f} |")
     lines += ["", "## Mean over seeds (* on the Pareto front)", "",
               "| Hs m | delta | epsilon | D | seeds | frames | sd | load % | RMS pos m | sd | "
               "RMS heading deg |", "|---|---|---|---|---|---|---|---|---|---|---|"]
@@ -288,48 +287,64 @@ def pareto_plot(path: Path, agg: Sequence[dict[str, Any]], duration_s: float,
     """Frames (bus load) against last-100-s RMS position error, one panel per sea state.
 
     Points are means over seeds with one-standard-deviation error bars, coloured by ``color_by``
-    (delta or epsilon), the marker shape giving the other parameter; the front is a step line.
+    (delta or epsilon); the marker shape gives the other one and the marker size D.  The front
+    is a step line, its points numbered as in sweep.md.
     """
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import FuncFormatter
 
+    plain = FuncFormatter(lambda v, _: f"{v:g}")
     other = "epsilon" if color_by == "delta" else "delta"
     hs_values = sorted({a["hs_m"] for a in agg})
     cvals = sorted({a[color_by] for a in agg})
     mvals = sorted({a[other] for a in agg})
+    dvals = sorted({a["d"] for a in agg})
     markers = "os^Dv<>pX*"
     cmap = plt.get_cmap("viridis")
     colours = {v: cmap(i / max(1, len(cvals) - 1)) for i, v in enumerate(cvals)}
-    fig, axes = plt.subplots(1, len(hs_values), figsize=(7.0 * len(hs_values), 5.0),
+    sizes = {v: 5.0 + 7.0 * i / max(1, len(dvals) - 1) for i, v in enumerate(dvals)}
+    k = busload_pct(1, duration_s)  # % per frame
+    fig, axes = plt.subplots(1, len(hs_values), figsize=(7.5 * len(hs_values), 5.5),
                              squeeze=False)
     for ax, hs in zip(axes[0], hs_values):
         rows = [a for a in agg if a["hs_m"] == hs]
         for a in rows:
             ax.errorbar(a["total_tx_mean"], a["rms_position_m_mean"],
                         xerr=a["total_tx_std"], yerr=a["rms_position_m_std"],
-                        fmt=markers[mvals.index(a[other]) % len(markers)], ms=7,
-                        color=colours[a[color_by]], ecolor="0.6", elinewidth=0.8, capsize=2)
+                        fmt=markers[mvals.index(a[other]) % len(markers)], ms=sizes[a["d"]],
+                        color=colours[a[color_by]], mec="k", mew=0.4, ecolor="0.6",
+                        elinewidth=0.8, capsize=2, alpha=0.9)
         front = sorted((a for a in rows if a["pareto"]), key=lambda a: a["total_tx_mean"])
         if front:
-            ax.step([a["total_tx_mean"] for a in front], [a["rms_position_m_mean"] for a in front],
-                    where="post", color="crimson", lw=1.2, label="Pareto front")
-            for a in front:
-                ax.annotate(f"D {a['d']:g}", (a["total_tx_mean"], a["rms_position_m_mean"]),
-                            textcoords="offset points", xytext=(5, 4), fontsize=7)
+            xs = [a["total_tx_mean"] for a in front]
+            ys = [a["rms_position_m_mean"] for a in front]
+            ax.step(xs, ys, where="post", color="crimson", lw=1.2, label="Pareto front")
+            for i, (x, y) in enumerate(zip(xs, ys), 1):
+                ax.annotate(str(i), (x, y), textcoords="offset points",
+                            xytext=(0, -13 if i % 2 else 7), ha="center", fontsize=7,
+                            color="crimson")
         for v in cvals:
             ax.plot([], [], "o", color=colours[v], label=f"{color_by} {v:g}")
         for i, v in enumerate(mvals):
-            ax.plot([], [], markers[i % len(markers)], color="0.3", label=f"{other} {v:g}")
+            ax.plot([], [], markers[i % len(markers)], color="0.4", label=f"{other} {v:g}")
+        for v in dvals:
+            ax.plot([], [], "o", mfc="none", mec="k", ms=sizes[v], label=f"D {v:g}")
+        ax.set_yscale("log")
+        ax.yaxis.set_major_formatter(plain)
+        ax.yaxis.set_minor_formatter(plain)
+        ax.tick_params(axis="y", which="minor", labelsize=7)
         ax.set_xlabel("command frames in the run (bus load)")
         ax.set_ylabel("RMS position error, last 100 s [m]")
-        ax.set_title(f"Hs {hs:g} m" if len(hs_values) > 1 else "Bus load vs station keeping")
-        ax.grid(True, alpha=0.3)
-        ax.legend(fontsize=7, loc="upper right")
-        k = busload_pct(1, duration_s)  # % per frame
+        title = "Bus load vs station keeping (mean over seeds)"
+        ax.set_title(f"{title}, Hs {hs:g} m" if len(hs_values) > 1 else title, fontsize=10)
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=7, loc="upper right", ncol=2)
         sec = ax.secondary_xaxis("top", functions=(lambda f, k=k: f * k, lambda p, k=k: p / k))
-        sec.set_xlabel(f"command-channel load at {BITRATE / 1e3:.0f} kbit/s [%]")
+        sec.set_xlabel(f"command-channel load at {BITRATE / 1e3:.0f} kbit/s [%] (worst-case "
+                       f"stuffing)")
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)
@@ -357,7 +372,8 @@ def sweep_document(scenario: str, rows: Sequence[dict[str, Any]], grid_spec: dic
         },
         "points": list(rows),
         "aggregate": agg,
-        "pareto": [a for a in agg if a["pareto"]],
+        "pareto": sorted((a for a in agg if a["pareto"]),
+                         key=lambda a: (a["hs_m"], a["total_tx_mean"])),
     }
 
 
