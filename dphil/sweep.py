@@ -119,7 +119,7 @@ def run_point(scenario: str, overrides: Sequence[str], seed: int,
 def _resolve(scenario: str) -> str:
     """A scenario file as an absolute path (workers may run elsewhere); names stay names."""
     p = Path(scenario)
-    return str(p.resolve()) if p.suffix == ".toml" or p.exists() else scenario
+    return str(p.resolve()) if p.suffix == ".toml" or p.is_file() else scenario
 
 
 def run_sweep(scenario: str, points: Sequence[Point], base_overrides: Sequence[str] = (),
