@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import errno
 import time
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -88,8 +88,11 @@ class BusPort:
     """Connects one node to one bus through its own codec (its own counters and checks)."""
 
     def __init__(self, node: Node, bus: can.BusABC, codec: Codec,
-                 accept: set[int] | None = None) -> None:
+                 accept: set[int] | None = None,
+                 outgoing: Callable[[float, list[Message]], list[Message]] | None = None
+                 ) -> None:
         self.node = node
+        self.outgoing = outgoing  # e.g. the controller's safety gate
         self.bus = bus
         self.codec = codec
         self.accept = accept
@@ -99,6 +102,8 @@ class BusPort:
 
     def send(self, messages: Sequence[Message], timestamp: float) -> None:
         """Encode and send; ENOBUFS is retried a bounded number of times, then counted."""
+        if self.outgoing is not None:
+            messages = self.outgoing(timestamp, list(messages))
         for msg in messages:
             frame = self.codec.encode(msg, timestamp)
             self.send_frame(frame)

@@ -7,12 +7,13 @@ value is an error naming the file and the key.
 
 from __future__ import annotations
 
+import json
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from dphil.config import ConfigError, apply_override, from_mapping, parse_override
+from dphil.config import ConfigError, apply_override, from_mapping, parse_override, to_dict
 from dphil.controller import ControllerParams
 from dphil.environment import EnvironmentParams
 from dphil.observer import ObserverParams
@@ -87,7 +88,7 @@ def scenario_dir() -> Path:
 def scenario_path(name_or_path: str) -> Path:
     """Resolve a scenario name (``paper``) or a path to a TOML file."""
     p = Path(name_or_path)
-    if p.suffix == ".toml" or p.exists():
+    if p.suffix in (".toml", ".json") or p.exists():
         if not p.exists():
             raise ConfigError(f"scenario file {p} does not exist")
         return p
@@ -101,12 +102,26 @@ def scenario_path(name_or_path: str) -> Path:
 def load_scenario(name_or_path: str = "paper", overrides: list[str] | None = None) -> Scenario:
     """Load a scenario file, apply ``KEY=VALUE`` overrides, validate into a :class:`Scenario`."""
     path = scenario_path(name_or_path)
-    try:
-        data: dict[str, Any] = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{path}: {exc}") from None
+    data: dict[str, Any]
+    if path.suffix == ".json":  # a resolved scenario written by save_scenario
+        try:
+            data = json.loads(path.read_text())
+        except json.JSONDecodeError as exc:
+            raise ConfigError(f"{path}: {exc}") from None
+    else:
+        try:
+            data = tomllib.loads(path.read_text())
+        except tomllib.TOMLDecodeError as exc:
+            raise ConfigError(f"{path}: {exc}") from None
     for text in overrides or []:
         keys, value = parse_override(text)
         apply_override(data, keys, value)
     data.setdefault("name", path.stem)
     return from_mapping(Scenario, data, str(path))
+
+
+def save_scenario(sc: Scenario, path: Path) -> Path:
+    """Write the fully resolved scenario as JSON (loadable by :func:`load_scenario`): what the
+    node processes of one run read, so that all of them run exactly the same parameters."""
+    path.write_text(json.dumps(to_dict(sc), indent=1) + "\n")
+    return path

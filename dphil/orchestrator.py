@@ -1,0 +1,239 @@
+"""One OS process per node: start them, watch them, stop them, and put the run back together.
+
+The orchestrator starts the followers (ECUs, controller) first and the time-master plant last,
+once every follower has said READY; it logs and measures the bus from its own socket; if a node
+exits with an error or dies, it stops the others, says which node died, and fails the run.  Child
+processes get PR_SET_PDEATHSIG, so they die with the orchestrator: no orphans.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import os
+import select
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from dphil.roles import ROLES
+
+_PR_SET_PDEATHSIG = 1
+
+
+class NodeFailure(RuntimeError):
+    """A node process exited with an error or was killed."""
+
+    def __init__(self, role: str, returncode: int, stderr_tail: str) -> None:
+        how = (f"killed by signal {-returncode}" if returncode < 0
+               else f"exited with code {returncode}")
+        super().__init__(f"node {role} {how}" + (f"; its last words: {stderr_tail}"
+                                                  if stderr_tail else ""))
+        self.role = role
+        self.returncode = returncode
+
+
+def _die_with_parent() -> None:  # runs in the child between fork and exec
+    try:
+        libc = ctypes.CDLL("libc.so.6", use_errno=True)
+        libc.prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
+    except OSError:
+        pass
+
+
+@dataclass
+class NodeProcess:
+    """One started node."""
+
+    role: str
+    proc: subprocess.Popen[str]
+    stderr_path: Path
+    ready: bool = False
+
+    def stderr_tail(self, lines: int = 5) -> str:
+        try:
+            text = self.stderr_path.read_text(errors="replace").strip().splitlines()
+        except OSError:
+            return ""
+        return " | ".join(text[-lines:])
+
+
+@dataclass
+class ProcessGroup:
+    """Starts commands as child processes and watches them as a unit."""
+
+    workdir: Path
+    procs: list[NodeProcess] = field(default_factory=list)
+
+    def start(self, role: str, argv: list[str], env: dict[str, str] | None = None) -> NodeProcess:
+        """Start ``argv`` for ``role``; stdout is a pipe (READY line), stderr a file."""
+        err = self.workdir / f"{role}.stderr"
+        proc = subprocess.Popen(
+            argv, stdout=subprocess.PIPE, stderr=open(err, "w"), text=True,  # noqa: SIM115
+            env=env, preexec_fn=_die_with_parent,
+        )
+        np_ = NodeProcess(role, proc, err)
+        self.procs.append(np_)
+        return np_
+
+    def wait_ready(self, procs: list[NodeProcess], timeout_s: float) -> None:
+        """Block until each of ``procs`` printed READY; a process dying first is a failure."""
+        deadline = time.monotonic() + timeout_s
+        pending = {p.proc.stdout.fileno(): p for p in procs if p.proc.stdout}  # type: ignore[union-attr]
+        while pending:
+            self.check()
+            left = deadline - time.monotonic()
+            if left <= 0:
+                roles = ", ".join(p.role for p in pending.values())
+                raise TimeoutError(f"nodes not ready within {timeout_s:g} s: {roles}")
+            readable, _, _ = select.select(list(pending), [], [], min(left, 0.2))
+            for fd in readable:
+                p = pending[fd]
+                line = p.proc.stdout.readline()  # type: ignore[union-attr]
+                if line.strip() == "READY":
+                    p.ready = True
+                    del pending[fd]
+                elif line == "":  # EOF: it died
+                    self.check()
+
+    def check(self) -> None:
+        """Raise NodeFailure if any node exited with an error."""
+        for p in self.procs:
+            rc = p.proc.poll()
+            if rc is not None and rc != 0:
+                raise NodeFailure(p.role, rc, p.stderr_tail())
+
+    def wait_all(self, timeout_s: float | None, poll_s: float = 0.2,
+                 on_poll: Any = None) -> None:
+        """Wait for every node to finish; the first failure raises NodeFailure."""
+        deadline = None if timeout_s is None else time.monotonic() + timeout_s
+        while True:
+            self.check()
+            if all(p.proc.poll() is not None for p in self.procs):
+                return
+            if deadline is not None and time.monotonic() > deadline:
+                raise TimeoutError("nodes still running at the deadline: " + ", ".join(
+                    p.role for p in self.procs if p.proc.poll() is None))
+            if on_poll is not None:
+                on_poll()
+            time.sleep(poll_s)
+
+    def stop(self, grace_s: float = 3.0) -> list[str]:
+        """Terminate every node still running (SIGTERM, then SIGKILL); returns their roles."""
+        alive = [p for p in self.procs if p.proc.poll() is None]
+        for p in alive:
+            p.proc.terminate()
+        deadline = time.monotonic() + grace_s
+        for p in alive:
+            try:
+                p.proc.wait(timeout=max(0.0, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                p.proc.kill()
+                p.proc.wait()
+        for p in self.procs:
+            if p.proc.stdout:
+                p.proc.stdout.close()
+        return [p.role for p in alive]
+
+
+def role_argv(role: str, python: str, scenario_file: Path, channel: str, mode: str,
+              trigger: str, period_s: float | None, timeout_s: float, workdir: Path,
+              start_at: float | None) -> list[str]:
+    """The command line that runs ``role`` as its own process."""
+    if role.startswith("ecu"):
+        argv = [python, "-m", "firmware_sim", "--thruster", role[3:]]
+    else:
+        argv = [python, "-m", "dphil", role]
+    argv += ["--scenario", str(scenario_file), "--interface", "socketcan", "--channel", channel,
+             "--mode", mode, "--timeout", str(timeout_s), "--ready-line", "--quiet",
+             "--trace-out", str(workdir / f"{role}.npz"),
+             "--report-out", str(workdir / f"{role}.json")]
+    if role == "controller":
+        argv += ["--trigger", trigger]
+        if period_s is not None:
+            argv += ["--period", str(period_s)]
+    if start_at is not None:
+        argv += ["--start-at", repr(start_at)]
+    return argv
+
+
+def run_processes(sc: Any, opts: Any, out: Path | None, progress: Any, seed: int | None) -> Any:
+    """``dphil hil --processes``: every node its own process on a SocketCAN bus."""
+    import json
+    from dataclasses import replace
+
+    import can
+
+    from dphil.bus import open_bus
+    from dphil.cli.role import load_trace
+    from dphil.hil import HilResult, Monitor
+    from dphil.scenario import save_scenario
+    from dphil.sim import RunResult
+
+    if opts.interface != "socketcan":
+        raise ValueError("one process per node needs --interface socketcan (the virtual bus "
+                         "works within one process only)")
+    if seed is not None:
+        sc = replace(sc, run=replace(sc.run, seed=seed))
+    channel = opts.resolved_channel()
+    out = out or Path("out") / "hil"
+    work = out / "nodes"
+    work.mkdir(parents=True, exist_ok=True)
+    scenario_file = save_scenario(sc, work / "scenario.json")
+    python = opts.python or sys.executable
+    mon_bus, info = open_bus("socketcan", channel, None, receive_own_messages=False)
+    monitor = Monitor(out / "bus.log", channel, opts.bitrate, opts.stuffing)
+    notifier = can.Notifier(mon_bus, [monitor], timeout=0.05)
+    group = ProcessGroup(work)
+    env = {**os.environ, **opts.extra_env}
+    n = sc.run.n_steps
+    start_at = None
+    if opts.mode == "realtime":
+        start_at = time.time() + 3.0  # common step 0 for every process
+    t0 = time.perf_counter()
+    try:
+        followers = [r for r in ROLES if r != "plant"]
+        started = [group.start(r, role_argv(r, python, scenario_file, channel, opts.mode,
+                                            opts.trigger, opts.period_s, opts.timeout_s, work,
+                                            start_at), env) for r in followers]
+        group.wait_ready(started, timeout_s=max(60.0, opts.timeout_s))
+        plant = group.start("plant", role_argv("plant", python, scenario_file, channel,
+                                               opts.mode, opts.trigger, opts.period_s,
+                                               opts.timeout_s, work, start_at), env)
+        group.wait_ready([plant], timeout_s=max(60.0, opts.timeout_s))
+
+        def poll() -> None:
+            if progress is not None:
+                steps = monitor.meter.frames  # rough: frames seen so far
+                progress(min(n - 1, steps // 9), n, steps)
+
+        group.wait_all(timeout_s=None, on_poll=poll)
+        wall = time.perf_counter() - t0
+    except BaseException:
+        stopped = group.stop()
+        notifier.stop()
+        mon_bus.shutdown()
+        monitor.stop()
+        if stopped:
+            print(f"dphil hil: stopped nodes {', '.join(stopped)}", file=sys.stderr)
+        raise
+    time.sleep(0.2)  # let the monitor read the last frames
+    notifier.stop()
+    mon_bus.shutdown()
+    monitor.stop()
+    group.stop()
+    traces: dict[str, Any] = {}
+    tx: list[tuple[int, str, float]] = []
+    nodes: dict[str, Any] = {}
+    for role in ROLES:
+        data, role_tx = load_trace(work / f"{role}.npz")
+        traces.update({f"{role}.{k}": v for k, v in data.items()})
+        if role_tx is not None:
+            tx = role_tx
+        nodes[role] = json.loads((work / f"{role}.json").read_text())
+    frames = {r: nodes[r]["port"]["sent"] for r in ROLES}
+    res = RunResult(sc, opts.trigger, sc.run.seed, n, wall, traces, tx, frames, opts.period_s)
+    return HilResult(res, monitor.meter.report().data, info, nodes, monitor.meter)

@@ -1,0 +1,90 @@
+"""HIL on python-can's virtual bus (all nodes in this process): equivalence with the in-process
+simulation, real-time lateness, per-channel bus load on the bus itself."""
+
+import json
+
+import pytest
+
+from dphil.buslog import FrameTap
+from dphil.hil import HilOptions, frames_from_log, run_hil
+from dphil.scenario import load_scenario
+from dphil.sim import simulate
+
+COMMAND_IDS = set(range(0x101, 0x108))
+
+
+@pytest.fixture(scope="module")
+def short():
+    return load_scenario("paper", ["run.duration_s=20.0"])
+
+
+@pytest.fixture(scope="module")
+def lockstep(short, tmp_path_factory):
+    out = tmp_path_factory.mktemp("hil")
+    return run_hil(short, HilOptions(), out), out
+
+
+def test_lockstep_equals_simulation_frame_for_frame(short, lockstep, tmp_path):
+    hil, out = lockstep
+    tap = FrameTap(tmp_path / "sim.log", short.run.dt_s)
+    sim = simulate(short, "self", tap=tap)
+    tap.close()
+    a = frames_from_log(tmp_path / "sim.log", COMMAND_IDS)
+    b = frames_from_log(out / "bus.log", COMMAND_IDS)
+    assert len(a) == len(sim.tx) > 40
+    assert a == b  # same command frames, same sim instants, same payloads (counter + CRC)
+    assert sim.tx == hil.run.tx
+    sa, sb = sim.summary(), hil.run.summary()
+    assert json.dumps(sa["metrics"]) == json.dumps(sb["metrics"])
+    assert sa["channels"] == sb["channels"]
+
+
+def test_bus_load_measured_on_the_bus(lockstep):
+    hil, _ = lockstep
+    s = hil.summary()
+    bl = s["busload"]
+    assert bl["bitrate"] == 250000 and bl["stuffing"] == "exact"
+    chans = {c["channel"]: c for c in bl["channels"]}
+    tx = hil.run.channel_times()
+    for ch in ("p1", "p2", "p3", "p4", "p5", "p6", "beta6"):
+        assert chans[ch]["frames"] == len(tx[ch])  # the bus saw every transmission
+    assert chans["sync"]["frames"] == hil.run.n_steps
+    assert bl["sim_only"]["frames"] == hil.run.n_steps
+    assert bl["total"]["frames"] == bl["operational"]["frames"] + bl["sim_only"]["frames"]
+    # nothing was rejected by any receiver on a clean bus
+    for node in s["nodes"].values():
+        totals = node["decode"]["totals"]
+        assert set(totals) <= {"OK"}, totals
+
+
+def test_realtime_reports_lateness(tmp_path):
+    sc = load_scenario("paper", ["run.duration_s=1.0"])
+    hil = run_hil(sc, HilOptions(mode="realtime"), tmp_path)
+    assert 0.9 < hil.run.wall_s < 5.0  # it ran on the wall clock
+    for role, node in hil.nodes.items():
+        lat = node["lateness"]
+        assert lat["steps"] == 100, role
+        assert lat["p50_ms"] <= lat["p99_ms"] <= lat["max_ms"]
+        assert lat["p50_ms"] < 50.0
+    assert hil.summary()["busload"]["total"]["frames"] > 100
+
+
+def test_cli_hil_writes_outputs(tmp_path, capsys):
+    from dphil.cli.main import main
+
+    out = tmp_path / "run"
+    assert main(["hil", "--duration", "5", "--out", str(out), "--no-plots"]) == 0
+    printed = capsys.readouterr().out
+    assert "Cmd_p1" in printed and "operational" in printed  # the per-channel bus-load table
+    s = json.loads((out / "summary.json").read_text())
+    assert {"metrics", "channels", "busload", "nodes"} <= set(s)
+    b = json.loads((out / "busload.json").read_text())
+    assert {"bitrate", "stuffing", "duration_s", "total", "ids"} <= set(b)
+    assert (out / "bus.log").stat().st_size > 0
+
+
+def test_cli_hil_processes_need_socketcan(tmp_path, capsys):
+    from dphil.cli.main import main
+
+    assert main(["hil", "--processes", "--out", str(tmp_path)]) == 2
+    assert "socketcan" in capsys.readouterr().err
