@@ -97,6 +97,8 @@ class BusPort:
         self.codec = codec
         self.accept = accept
         self.stats = PortStats()
+        self.received = 0  # every frame this port took off the bus, good or bad
+        self.sent_ids: list[int] = []  # IDs sent since the driver last looked (lockstep)
         self.sync: list[SimSync] = []  # lockstep frames, for the driver
         self.acks: list[SimAck] = []
 
@@ -114,6 +116,7 @@ class BusPort:
             try:
                 self.bus.send(frame)
                 self.stats.sent += 1
+                self.sent_ids.append(frame.arbitration_id)
                 return True
             except can.CanOperationError as exc:
                 if getattr(exc, "error_code", None) not in (errno.ENOBUFS, None):
@@ -126,6 +129,7 @@ class BusPort:
     def dispatch(self, frame: can.Message) -> DecodeResult | None:
         """Check and decode one received frame; hand data to the node, lockstep frames to the
         driver; anything bad is counted and dropped."""
+        self.received += 1
         if frame.is_error_frame:
             self.stats.error_frames += 1
             return None

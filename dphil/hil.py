@@ -117,6 +117,21 @@ class Monitor(can.Listener):
             self.writer.stop()
 
 
+class _MonitorPort(BusPort):
+    """The monitor's socket as a port without a node: every frame goes to the monitor."""
+
+    def __init__(self, bus: can.BusABC, monitor: Monitor) -> None:
+        self.bus = bus
+        self.monitor = monitor
+        self.accept = None
+        self.received = 0
+        self.sent_ids = []
+
+    def dispatch(self, frame: can.Message) -> None:
+        self.received += 1
+        self.monitor.on_message_received(frame)
+
+
 def _open(opts: HilOptions, channel: str, filters: list[dict[str, Any]] | None
           ) -> tuple[can.BusABC, BusInfo]:
     kwargs: dict[str, Any] = {}
@@ -155,12 +170,8 @@ def run_hil(sc: Scenario, opts: HilOptions, out: Path | None = None,
             p.node.start(n)  # type: ignore[attr-defined]
         t0 = time.perf_counter()
         if opts.mode == "lockstep":
-            def drain_monitor() -> None:
-                while (m := mon_bus.recv(timeout=0.0)) is not None:
-                    monitor.on_message_received(m)
-
-            run_inprocess(ports, n, dt, drain_monitor, progress)
-            drain_monitor()
+            run_inprocess(ports, n, dt, _MonitorPort(mon_bus, monitor), progress,
+                          opts.timeout_s)
         else:
             _run_realtime_threads(ports, mon_bus, monitor, n, dt, progress)
         wall = time.perf_counter() - t0

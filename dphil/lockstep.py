@@ -29,24 +29,46 @@ class LockstepTimeout(RuntimeError):
 
 
 def run_inprocess(ports: Sequence[BusPort], n_steps: int, dt_s: float,
-                  monitor: Callable[[], None] | None = None,
-                  progress: Progress | None = None) -> None:
-    """All nodes in one process on one bus: step them in lockstep order (plant first)."""
+                  monitor: BusPort | None = None, progress: Progress | None = None,
+                  timeout_s: float = 30.0) -> None:
+    """All nodes in one process, one bus socket each: step them in lockstep order (plant
+    first).  Before a node steps, it waits until every frame sent to it so far has arrived:
+    python-can's virtual bus delivers at once, a kernel (vcan) may deliver a little later."""
     plant = ports[0]
     every = max(1, n_steps // 200)
+    watchers = [*ports, *([monitor] if monitor is not None else [])]
+    expected = {id(p): 0 for p in watchers}
+
+    def account(sender: BusPort) -> None:
+        for arb in sender.sent_ids:
+            for p in watchers:
+                if p is not sender and (p.accept is None or arb in p.accept):
+                    expected[id(p)] += 1
+        sender.sent_ids.clear()
+
+    def settle(port: BusPort) -> None:
+        port.drain()
+        want = expected[id(port)]
+        if port.received < want:
+            _wait_for(port, lambda: port.received >= want, timeout_s,
+                      f"{want - port.received} frame(s) already sent to it")
+
     for k in range(n_steps):
         t = k * dt_s
         for port in ports:
-            port.drain()
+            settle(port)
             out = port.node.step(k)
             if out:
                 port.send(out, t)
             if port is plant:
                 port.send([SimSync(k)], t)
+            account(port)
         if monitor is not None:
-            monitor()
+            settle(monitor)
         if progress is not None and k % every == 0:
             progress(k, n_steps, sum(p.stats.sent for p in ports))
+    if monitor is not None:
+        settle(monitor)
 
 
 def _wait_for(port: BusPort, ready: Callable[[], bool], timeout_s: float, what: str) -> None:
