@@ -341,7 +341,7 @@ def pareto_plot(path: Path, agg: Sequence[dict[str, Any]], duration_s: float,
         title = "Bus load vs station keeping (mean over seeds)"
         ax.set_title(f"{title}, Hs {hs:g} m" if len(hs_values) > 1 else title, fontsize=10)
         ax.grid(True, which="both", alpha=0.3)
-        ax.legend(fontsize=7, loc="upper right", ncol=2)
+        ax.legend(fontsize=7, loc="best", ncol=2)
         sec = ax.secondary_xaxis("top", functions=(lambda f, k=k: f * k, lambda p, k=k: p / k))
         sec.set_xlabel(f"command-channel load at {BITRATE / 1e3:.0f} kbit/s [%] (worst-case "
                        f"stuffing)")

@@ -61,3 +61,11 @@ def test_report_cli_with_busload(run_dir, capsys):
 def test_report_missing_dir(tmp_path, capsys):
     assert main(["report", str(tmp_path)]) == 2
     assert "summary.json" in capsys.readouterr().err
+
+
+def test_report_of_a_compare_directory(tmp_path):
+    out = tmp_path / "cmp"
+    assert main(["compare", "--duration", "3", "--no-plots", "--out", str(out), "--quiet"]) == 0
+    text = write_report(out).read_text()
+    assert "Self-triggered against baselines" in text and "periodic-matched" in text
+    assert text.count("src='data:image/png;base64,") == 1  # Fig. 1 only: --no-plots
