@@ -23,6 +23,7 @@ from dphil.bus import BusInfo, BusPort, id_filters, open_bus
 from dphil.busload import BusLoadMeter, Names
 from dphil.codec import Codec
 from dphil.lockstep import run_inprocess
+from dphil.messages import Heartbeat, NodeId, PositionMeasurement, SimSync
 from dphil.realtime import lateness_stats, run_realtime
 from dphil.resources import dbc_path
 from dphil.roles import ROLES, accepted_ids, make_node
@@ -95,15 +96,46 @@ def _totals(t: dict[str, Any]) -> dict[str, Any]:
 
 
 class Monitor(can.Listener):
-    """Logs every frame on the bus (candump format) and feeds the bus-load meter."""
+    """Logs every frame on the bus (candump format) and feeds the bus-load meter.
 
-    def __init__(self, log_path: Path | None, channel: str, bitrate: int, stuffing: str) -> None:
+    In lockstep runs (``dt_s`` given) frames are stamped with sim time, taken from the plant's
+    SimSync frames, so that the log and the load figures are on the simulated time axis
+    whatever the wall-clock speed: a frame sent in step k gets t_k.  The plant sends its
+    step-k frames just before SimSync(k); they are held until that sync arrives.
+    """
+
+    def __init__(self, log_path: Path | None, channel: str, bitrate: int, stuffing: str,
+                 dt_s: float | None = None) -> None:
         self.meter = BusLoadMeter(bitrate=bitrate, stuffing=stuffing,
                                   names=Names.from_dbc(dbc_path()))
         self.writer = can.CanutilsLogWriter(log_path, channel=channel) if log_path else None
         self.frames = 0
+        self.dt = dt_s
+        codec = Codec.from_dbc()
+        self._sync_id = codec.ids_of(SimSync)[0]
+        self._plant_ids = set(codec.ids_of(PositionMeasurement)) | set(
+            codec.ids_of(Heartbeat, int(NodeId.PLANT)))
+        self._step = 0
+        self._held: list[can.Message] = []
 
     def on_message_received(self, msg: can.Message) -> None:
+        if self.dt is None:
+            self._emit(msg)
+            return
+        arb = msg.arbitration_id
+        if arb == self._sync_id and len(msg.data) >= 4 and not msg.is_error_frame:
+            self._step = int.from_bytes(bytes(msg.data[:4]), "little")
+            held, self._held = self._held, []
+            for m in (*held, msg):
+                m.timestamp = self._step * self.dt
+                self._emit(m)
+        elif arb in self._plant_ids:
+            self._held.append(msg)
+        else:
+            msg.timestamp = self._step * self.dt
+            self._emit(msg)
+
+    def _emit(self, msg: can.Message) -> None:
         self.frames += 1
         self.meter.on_message_received(msg)
         if self.writer is not None:
@@ -113,6 +145,11 @@ class Monitor(can.Listener):
         self.meter.on_error(exc)
 
     def stop(self) -> None:
+        for m in self._held:  # plant frames after the last sync: the step after it
+            if self.dt is not None:
+                m.timestamp = (self._step + 1) * self.dt
+            self._emit(m)
+        self._held = []
         if self.writer is not None:
             self.writer.stop()
 
@@ -157,7 +194,8 @@ def run_hil(sc: Scenario, opts: HilOptions, out: Path | None = None,
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
     mon_bus, info = _open(opts, channel, None)
-    monitor = Monitor(out / "bus.log" if out else None, channel, opts.bitrate, opts.stuffing)
+    monitor = Monitor(out / "bus.log" if out else None, channel, opts.bitrate, opts.stuffing,
+                      dt if opts.mode == "lockstep" else None)
     ports: list[BusPort] = []
     try:
         for role in ROLES:

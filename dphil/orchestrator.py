@@ -185,7 +185,8 @@ def run_processes(sc: Any, opts: Any, out: Path | None, progress: Any, seed: int
     scenario_file = save_scenario(sc, work / "scenario.json")
     python = opts.python or sys.executable
     mon_bus, info = open_bus("socketcan", channel, None, receive_own_messages=False)
-    monitor = Monitor(out / "bus.log", channel, opts.bitrate, opts.stuffing)
+    monitor = Monitor(out / "bus.log", channel, opts.bitrate, opts.stuffing,
+                      sc.run.dt_s if opts.mode == "lockstep" else None)
     notifier = can.Notifier(mon_bus, [monitor], timeout=0.05)
     group = ProcessGroup(work)
     env = {**os.environ, **opts.extra_env}

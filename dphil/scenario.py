@@ -88,8 +88,8 @@ def scenario_dir() -> Path:
 def scenario_path(name_or_path: str) -> Path:
     """Resolve a scenario name (``paper``) or a path to a TOML file."""
     p = Path(name_or_path)
-    if p.suffix in (".toml", ".json") or p.exists():
-        if not p.exists():
+    if p.suffix in (".toml", ".json") or p.is_file():
+        if not p.is_file():
             raise ConfigError(f"scenario file {p} does not exist")
         return p
     cand = scenario_dir() / f"{name_or_path}.toml"

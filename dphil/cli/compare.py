@@ -122,6 +122,10 @@ def run(args: argparse.Namespace) -> int:
     md = markdown(summaries)
     (out / "compare.md").write_text(md)
     write_json(out / "compare.json", summaries)
+    if not args.no_plots:
+        from dphil.report import write_report
+
+        write_report(out)
     if args.json:
         import json
 

@@ -92,14 +92,11 @@ def run(args: argparse.Namespace) -> int:
         close()
     summary = write_run(res.run, out, plots=not args.no_plots, extra=res.summary())
     (out / "busload.json").write_text(to_json(res.busload) + "\n")
-    if not args.no_plots:
-        try:
-            from dphil.report import write_report
-
-            write_report(out)
-        except ImportError:
-            pass
     write_json(out / "summary.json", summary)
+    if not args.no_plots:
+        from dphil.report import write_report
+
+        write_report(out)
     if args.json:
         print(json.dumps(summary, indent=2))
     elif not args.quiet:

@@ -78,6 +78,10 @@ def run(args: argparse.Namespace) -> int:
         if tap is not None:
             tap.close()
     summary = write_run(res, out, plots=not args.no_plots)
+    if not args.no_plots:
+        from dphil.report import write_report
+
+        summary["report"] = write_report(out).name
     if args.json:
         print(json.dumps(summary, indent=2))
     elif not args.quiet:
