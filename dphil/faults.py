@@ -1,0 +1,756 @@
+"""Fault injection on the CAN bus: a python-can bus wrapper that drops, delays, duplicates,
+reorders and corrupts the frames one node sends, cuts the node off for an interval, and injects
+error frames and ENOBUFS, each with a seeded probability per channel, CAN ID or role.
+
+Why: the receivers' E2E checks (CRC, alive counter), the ECUs' command watchdogs and the
+ports' bounded send retry must be exercised by a reproducible run, not by luck.  Each node's
+bus is wrapped in a :class:`FaultyBus`; the faults of a run are ``KIND:TARGET:ARG`` strings
+(``--fault drop:p1:0.05``, ``[faults] specs = [...]`` in a scenario), see docs/faults.md.
+
+Determinism: every (spec, CAN ID) pair of a node has its own random stream, seeded from the
+fault seed, the role, the spec and the ID, and draws exactly one number per frame of that ID
+the node hands to ``send()``.  Same scenario, seed and traffic -> the same faults, bit for
+bit, whatever the wall clock does and whatever the other nodes or other channels do.
+"""
+
+from __future__ import annotations
+
+import errno
+import hashlib
+import heapq
+import itertools
+import math
+import random
+import time
+from collections import deque
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass, field
+from functools import lru_cache
+from typing import Any, Literal, Protocol
+
+import can
+
+from dphil.messages import CHANNELS
+
+FaultKind = Literal[
+    "drop", "delay", "duplicate", "reorder", "corrupt", "cut", "errorframe", "enobufs"
+]
+KINDS: tuple[str, ...] = (
+    "drop", "delay", "duplicate", "reorder", "corrupt", "cut", "errorframe", "enobufs"
+)
+#: what each kind's counter is called in :class:`FaultStats` (cut counts both directions)
+COUNTERS: tuple[str, ...] = (
+    "dropped", "delayed", "duplicated", "reordered", "corrupted", "cut_tx", "cut_rx",
+    "error_frames", "enobufs",
+)
+#: roles of a HIL run, as in dphil.roles (not imported: dphil.roles imports the scenario,
+#: which will import this module for its ``[faults]`` table)
+ROLES: tuple[str, ...] = ("plant", "controller", "ecu1", "ecu2", "ecu3", "ecu4", "ecu5", "ecu6")
+#: released when due to within this (sim seconds), so that k*dt + d equals (k + d/dt)*dt
+TIME_EPS_S = 1e-9
+#: error frame put on the bus: CAN_ERR_PROT | CAN_ERR_BUSERROR, data[2] = CAN_ERR_PROT_STUFF
+ERROR_FRAME_ID = 0x088
+ERROR_FRAME_DATA = bytes([0, 0, 0x04, 0, 0, 0, 0, 0])
+ErrorFrameMode = Literal["auto", "tx", "rx"]
+
+
+class FaultSpecError(ValueError):
+    """A fault string that cannot be parsed; the message names the string and what is wrong."""
+
+
+class ChannelMap(Protocol):
+    """What the wrapper needs from a codec: channel names and sim-only flags per CAN ID."""
+
+    def channel_of(self, arbitration_id: int) -> str | None: ...
+
+    def is_sim_only(self, arbitration_id: int) -> bool: ...
+
+
+@lru_cache(maxsize=1)
+def _default_codec() -> Any:
+    from dphil.codec import Codec
+
+    return Codec.from_dbc()
+
+
+def _known_ids(codec: Any) -> dict[int, str]:
+    """CAN ID -> channel for every message of the codec's DBC."""
+    out = {}
+    for m in codec.db.messages:
+        ch = codec.channel_of(m.frame_id)
+        if ch is not None:
+            out[m.frame_id] = ch
+    return out
+
+
+def sender_of(channel: str) -> str | None:
+    """The role that sends ``channel``: commands the controller, fbN ecuN, pos and sync the
+    plant, hb_X and ack_X node X; None for a channel no role sends."""
+    if channel in CHANNELS:
+        return "controller"
+    if channel in ("pos", "sync"):
+        return "plant"
+    if channel.startswith("fb") and channel[2:].isdigit():
+        role = f"ecu{int(channel[2:])}"
+        return role if role in ROLES else None
+    for prefix in ("hb_", "ack_"):
+        if channel.startswith(prefix) and channel[len(prefix):] in ROLES:
+            return channel[len(prefix):]
+    return None
+
+
+def _num(x: float) -> str:
+    """Shortest text that parses back to ``x`` (0.05, 150, 1e-06)."""
+    text = repr(float(x))
+    return text[:-2] if text.endswith(".0") else text
+
+
+@dataclass(frozen=True)
+class FaultSpec:
+    """One fault: what (``kind``), on which frames (``target``) and how much.
+
+    ``target`` is ``"*"`` (every operational frame), a role (every operational frame that role
+    sends), a channel name (``"p1"``, ``"fb3"``, ``"pos"``, ``"hb_ecu1"``, ``"sync"``) or a CAN
+    ID (``arbitration_id`` set, ``target`` its hex text).  ``probability`` is per frame;
+    ``delay_s`` is the hold time of a delayed frame; ``start_s``..``end_s`` is a cut interval
+    (sim seconds, start inclusive, end exclusive).
+    """
+
+    kind: FaultKind
+    target: str
+    probability: float = 1.0
+    delay_s: float = 0.0
+    start_s: float = 0.0
+    end_s: float = 0.0
+    arbitration_id: int | None = None
+
+    def __str__(self) -> str:
+        if self.kind == "cut":
+            arg = f"{_num(self.start_s)}-{_num(self.end_s)}"
+        elif self.kind == "delay":
+            arg = f"{_num(self.probability)}@{_num(self.delay_s)}"
+        else:
+            arg = _num(self.probability)
+        return f"{self.kind}:{self.target}:{arg}"
+
+    @property
+    def target_kind(self) -> Literal["all", "role", "channel", "id"]:
+        """How ``target`` selects frames."""
+        if self.target == "*":
+            return "all"
+        if self.arbitration_id is not None:
+            return "id"
+        if self.target in ROLES:
+            return "role"
+        return "channel"
+
+    def selects(self, arbitration_id: int, channel: str | None, sim_only: bool) -> bool:
+        """True if this spec applies to a frame (of the wrapper's own role).
+
+        Sim-only frames (lockstep sync and acks) are only hit when named explicitly by channel
+        or ID: ``*`` and role targets leave the simulation's clock alone.
+        """
+        tk = self.target_kind
+        if tk == "id":
+            return arbitration_id == self.arbitration_id
+        if tk == "channel":
+            return channel == self.target
+        return not sim_only
+
+    def cuts_at(self, t_s: float) -> bool:
+        """True if this is a cut and ``t_s`` lies in its interval."""
+        return self.kind == "cut" and self.start_s <= t_s < self.end_s
+
+
+def _prob(text: str) -> float:
+    try:
+        p = float(text)
+    except ValueError:
+        raise ValueError(f"probability {text!r} is not a number") from None
+    if not 0.0 <= p <= 1.0:  # also rejects NaN
+        raise ValueError(f"probability must be in [0, 1], got {text}")
+    return p
+
+
+def _seconds(text: str, what: str) -> float:
+    try:
+        s = float(text)
+    except ValueError:
+        raise ValueError(f"{what} {text!r} is not a number of seconds") from None
+    if not math.isfinite(s) or s < 0.0:
+        raise ValueError(f"{what} must be a finite number of seconds >= 0, got {text}")
+    return s
+
+
+def parse_fault(text: str, codec: Any = None) -> FaultSpec:
+    """Parse ``KIND:TARGET:ARG`` (see docs/faults.md); raises :class:`FaultSpecError` naming the
+    string and what is wrong.  ``codec`` gives the channel names and IDs (default: dphil.dbc).
+
+    >>> str(parse_fault("delay:pos:0.1@0.05"))
+    'delay:pos:0.1@0.05'
+    """
+    try:
+        return _parse(text, codec if codec is not None else _default_codec())
+    except ValueError as exc:
+        raise FaultSpecError(f"fault {text!r}: {exc}") from None
+
+
+def _parse(text: str, codec: Any) -> FaultSpec:
+    if not isinstance(text, str):
+        raise ValueError(f"expected a string, got {type(text).__name__}")
+    parts = [p.strip() for p in text.strip().split(":")]
+    if len(parts) != 3 or not all(parts):
+        raise ValueError("expected KIND:TARGET:ARG, e.g. drop:p1:0.05, delay:pos:0.1@0.05, "
+                         "cut:ecu1:150-200")
+    kind, target, arg = parts[0].lower(), parts[1], parts[2]
+    if kind not in KINDS:
+        raise ValueError(f"unknown kind {parts[0]!r} (known: {', '.join(KINDS)})")
+    ids = _known_ids(codec)
+    channels = sorted(set(ids.values()), key=lambda c: min(i for i, v in ids.items() if v == c))
+    arb: int | None = None
+    low = target.lower()
+    if target == "*" or low in ROLES:
+        target = low
+    elif low[:1].isdigit():
+        try:
+            arb = int(low, 0)
+        except ValueError:
+            raise ValueError(f"bad CAN ID {target!r} (write 0x101 or 257)") from None
+        if arb not in ids:
+            raise ValueError(f"unknown CAN ID {target!r}: not in the DBC "
+                             f"(known: {', '.join(f'0x{i:03X}' for i in sorted(ids))})")
+        target = f"0x{arb:03X}"
+    elif low in channels:
+        target = low
+    else:
+        raise ValueError(f"unknown channel {target!r} (known: {', '.join(channels)}; or a CAN "
+                         f"ID like 0x101, a role ({', '.join(ROLES)}) or '*')")
+    if kind == "cut":
+        if not (target == "*" or target in ROLES):
+            raise ValueError(f"cut needs a role ({', '.join(ROLES)}) or '*', got {target!r}")
+        t0, sep, t1 = arg.partition("-")
+        if not sep:
+            raise ValueError(f"cut needs an interval T0-T1 in sim seconds, got {arg!r}")
+        start, end = _seconds(t0, "cut start"), _seconds(t1, "cut end")
+        if not start < end:
+            raise ValueError(f"cut interval must have T0 < T1, got {arg!r}")
+        return FaultSpec("cut", target, 1.0, start_s=start, end_s=end)
+    if kind == "delay":
+        p, sep, d = arg.partition("@")
+        if not sep:
+            raise ValueError(f"delay needs P@SECONDS (e.g. 0.1@0.05), got {arg!r}")
+        delay = _seconds(d, "delay")
+        if delay <= 0.0:
+            raise ValueError(f"delay must be > 0 s, got {d}")
+        return FaultSpec("delay", target, _prob(p), delay_s=delay, arbitration_id=arb)
+    if "@" in arg:
+        raise ValueError(f"{kind} takes a probability, got {arg!r}")
+    return FaultSpec(kind, target, _prob(arg), arbitration_id=arb)  # type: ignore[arg-type]
+
+
+def parse_faults(texts: Iterable[str | FaultSpec], codec: Any = None) -> tuple[FaultSpec, ...]:
+    """Parse several fault strings (specs pass through)."""
+    return tuple(t if isinstance(t, FaultSpec) else parse_fault(t, codec) for t in texts)
+
+
+def fault_argtype(text: str) -> str:
+    """argparse ``type=`` for ``--fault``: validates and returns the text, with the parse
+    error as the message (argparse hides ValueError messages, not ArgumentTypeError's)."""
+    import argparse
+
+    try:
+        parse_fault(text)
+    except FaultSpecError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return text
+
+
+def faults_for_role(specs: Iterable[str | FaultSpec], role: str,
+                    codec: Any = None) -> list[FaultSpec]:
+    """The specs that act in ``role``'s wrapper, i.e. on the frames ``role`` sends.
+
+    A channel or ID belongs to its sender (commands: controller, fbN: ecuN, pos/sync: plant,
+    hb_X/ack_X: X); a role target and ``cut:ROLE`` only to that role; ``*`` to every role.
+    """
+    if role not in ROLES:
+        raise ValueError(f"unknown role {role!r} (one of {', '.join(ROLES)})")
+    codec = codec if codec is not None else _default_codec()
+    out = []
+    for spec in parse_faults(specs, codec):
+        tk = spec.target_kind
+        if tk == "all":
+            owner: str | None = role
+        elif tk == "role":
+            owner = spec.target
+        elif tk == "id":
+            ch = codec.channel_of(spec.arbitration_id)
+            owner = sender_of(ch) if ch else None
+        else:
+            owner = sender_of(spec.target)
+        if owner == role:
+            out.append(spec)
+    return out
+
+
+@dataclass(frozen=True)
+class FaultParams:
+    """The ``[faults]`` table of a scenario: ``specs = ["drop:p1:0.05", ...]`` and the seed of
+    the fault draws (None: the run's seed, so a sweep over seeds also varies the faults)."""
+
+    specs: tuple[str, ...] = ()
+    seed: int | None = None
+
+    def __post_init__(self) -> None:
+        for i, text in enumerate(self.specs):
+            try:
+                parse_fault(text)
+            except FaultSpecError as exc:
+                raise ValueError(f"specs[{i}]: {exc}") from None
+
+    def parsed(self) -> tuple[FaultSpec, ...]:
+        """The specs as :class:`FaultSpec` objects."""
+        return parse_faults(self.specs)
+
+    def seed_for(self, run_seed: int) -> int:
+        """The seed of the fault draws of a run with ``run_seed``."""
+        return run_seed if self.seed is None else self.seed
+
+    def with_specs(self, extra: Sequence[str]) -> FaultParams:
+        """These params plus ``extra`` specs (e.g. ``--fault`` on the command line)."""
+        return FaultParams((*self.specs, *extra), self.seed)
+
+    @property
+    def active(self) -> bool:
+        """True if any fault is configured."""
+        return bool(self.specs)
+
+
+class FaultStats:
+    """What a wrapper did: counts per counter and channel, and the first events (timeline)."""
+
+    def __init__(self, max_events: int = 1000) -> None:
+        self.counts: dict[str, dict[str, int]] = {k: {} for k in COUNTERS}
+        self.events: list[tuple[float, str, str, int]] = []
+        self.events_total = 0
+        self.max_events = max_events
+
+    def add(self, counter: str, channel: str, arbitration_id: int, t_s: float) -> None:
+        """Count one fault done to a frame of ``channel`` at sim time ``t_s``."""
+        per = self.counts.setdefault(counter, {})
+        per[channel] = per.get(channel, 0) + 1
+        self.events_total += 1
+        if len(self.events) < self.max_events:
+            self.events.append((t_s, counter, channel, arbitration_id))
+
+    def count(self, counter: str, channel: str | None = None) -> int:
+        """How often ``counter`` happened (on ``channel``, or on all channels)."""
+        per = self.counts.get(counter, {})
+        return sum(per.values()) if channel is None else per.get(channel, 0)
+
+    def total(self) -> int:
+        """Faults of any kind."""
+        return sum(sum(per.values()) for per in self.counts.values())
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready: totals per counter, counts per channel, the kept events."""
+        channels: dict[str, dict[str, int]] = {}
+        for counter, per in self.counts.items():
+            for ch, n in per.items():
+                channels.setdefault(ch, {})[counter] = n
+        return {
+            "totals": {k: self.count(k) for k in self.counts},
+            "channels": {ch: dict(sorted(v.items())) for ch, v in sorted(channels.items())},
+            "events": [[t, k, ch, arb] for t, k, ch, arb in self.events],
+            "events_total": self.events_total,
+        }
+
+
+def _stream(seed: int, role: str, key: str) -> random.Random:
+    """An independent random stream for (seed, role, key); stable across runs and platforms."""
+    digest = hashlib.sha256(f"dphil-faults|{seed}|{role}|{key}".encode()).digest()
+    return random.Random(int.from_bytes(digest[:8], "little"))
+
+
+@dataclass
+class _Draw:
+    """One spec acting on one CAN ID: its stream (and a second one for bit positions)."""
+
+    spec: FaultSpec
+    rng: random.Random
+    aux: random.Random
+
+    def fires(self) -> bool:
+        """One draw per frame; True with the spec's probability."""
+        return self.rng.random() < self.spec.probability
+
+
+@dataclass
+class _Plan:
+    """Everything the wrapper does to frames of one CAN ID, precomputed at first use."""
+
+    channel: str
+    sim_only: bool
+    enobufs: list[_Draw] = field(default_factory=list)
+    frame: list[_Draw] = field(default_factory=list)  # all other kinds except cut
+
+
+def _can_carry_error_frames(bus: can.BusABC) -> bool:
+    """True if error frames sent on ``bus`` reach the other nodes: python-can's virtual bus,
+    and SocketCAN on a vcan interface (the kernel's raw socket does not check CAN_ERR_FLAG on
+    TX and vcan loops the frame back to every socket that subscribed to error frames).  Real
+    controllers cannot transmit an error frame from a mailbox, so never on real hardware."""
+    from can.interfaces.virtual import VirtualBus
+
+    if isinstance(bus, VirtualBus):
+        return True
+    if type(bus).__name__ == "SocketcanBus":
+        return str(getattr(bus, "channel", "")).startswith("vcan")
+    return False
+
+
+class FaultyBus(can.BusABC):
+    """A python-can bus that applies faults to what one node (``role``) sends and, during a
+    cut, to what it receives; everything else passes through to ``inner``.
+
+    Time is sim time: ``clock()`` if given (the driver passes ``lambda: step * dt``), else the
+    latest of the ``poll(now_s)`` arguments and the timestamps of the frames sent (dphil
+    stamps frames with sim time in lockstep runs).  Held frames (delay, reorder) go out from
+    a later ``send()`` or from :meth:`poll`, which the driver must call once per step.
+
+    Faults on the wire are sender-side: wrapping every node models the links between each
+    node and all the others.  ``track_sent=True`` records what actually went on the wire for
+    the lockstep driver (:meth:`take_sent`).
+    """
+
+    def __init__(self, inner: can.BusABC, role: str, specs: Iterable[str | FaultSpec] = (),
+                 seed: int = 0, clock: Callable[[], float] | None = None,
+                 codec: ChannelMap | None = None, error_frames: ErrorFrameMode = "auto",
+                 reorder_max_hold_s: float = 1.0, max_events: int = 1000,
+                 track_sent: bool = False, can_filters: Any = None, **kwargs: Any) -> None:
+        codec = codec if codec is not None else _default_codec()
+        self.codec = codec
+        self.role = role
+        self.seed = int(seed)
+        self.specs = faults_for_role(specs, role, codec)
+        self.clock = clock
+        self.reorder_max_hold_s = float(reorder_max_hold_s)
+        self.injected = FaultStats(max_events)
+        self.discarded_rx = 0  # frames a cut took off the receive side
+        self.injected_rx = 0  # error frames handed to this node's receive side
+        self.extra_send_failed = 0  # duplicates / held frames the inner bus refused
+        if error_frames not in ("auto", "tx", "rx"):
+            raise ValueError(f"error_frames must be auto, tx or rx, got {error_frames!r}")
+        self._error_tx = (error_frames == "tx"
+                          or (error_frames == "auto" and _can_carry_error_frames(inner)))
+        self._cuts = [s for s in self.specs if s.kind == "cut"]
+        self._now = -math.inf
+        self._plans: dict[int, _Plan] = {}
+        self._held: list[tuple[float, int, can.Message, int]] = []  # (due, seq, frame, copies)
+        self._seq = itertools.count()
+        self._reorder: dict[int, tuple[float, can.Message, int]] = {}  # arb -> (t, frame, n)
+        self._rx: deque[can.Message] = deque()
+        self._sent: list[can.Message] | None = [] if track_sent else None
+        super().__init__(channel=getattr(inner, "channel", None), can_filters=None, **kwargs)
+        self.inner = inner
+        self.channel_info = f"faulty {role} on {getattr(inner, 'channel_info', inner)}"
+        if can_filters is not None:
+            self.set_filters(can_filters)
+
+    # --- time ----------------------------------------------------------------------------
+
+    def now(self) -> float:
+        """Current sim time of this wrapper (see the class docstring)."""
+        if self.clock is not None:
+            return float(self.clock())
+        return self._now if self._now > -math.inf else 0.0
+
+    def _advance(self, t: float | None) -> float:
+        if self.clock is not None:
+            return float(self.clock())
+        if t is not None and math.isfinite(t) and t > self._now:
+            self._now = t
+        return self.now()
+
+    def cut_active(self, t_s: float | None = None) -> bool:
+        """True if this node is cut off at ``t_s`` (default: now)."""
+        t = self.now() if t_s is None else t_s
+        return any(s.cuts_at(t) for s in self._cuts)
+
+    # --- send side -----------------------------------------------------------------------
+
+    def _plan(self, arb: int) -> _Plan:
+        plan = self._plans.get(arb)
+        if plan is not None:
+            return plan
+        ch = self.codec.channel_of(arb) or f"0x{arb:03X}"
+        sim_only = bool(self.codec.is_sim_only(arb))
+        plan = _Plan(ch, sim_only)
+        seen: dict[str, int] = {}
+        for spec in self.specs:
+            if spec.kind == "cut" or not spec.selects(arb, ch, sim_only):
+                continue
+            text = str(spec)
+            n = seen[text] = seen.get(text, -1) + 1  # identical specs: independent streams
+            key = f"{text}#{n}|0x{arb:X}"
+            draw = _Draw(spec, _stream(self.seed, self.role, key),
+                         _stream(self.seed, self.role, key + "|aux"))
+            (plan.enobufs if spec.kind == "enobufs" else plan.frame).append(draw)
+        self._plans[arb] = plan
+        return plan
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        """Send ``msg`` through the faults of its channel.
+
+        Raises can.CanOperationError(error_code=ENOBUFS) when an ``enobufs`` fault fires (the
+        frame is not sent; a retry is a new frame for the draws), and whatever the inner bus
+        raises for the frame itself.  Dropped, cut, delayed and reordered frames return
+        normally: the sender cannot tell, as on a real bus.
+        """
+        now = self._advance(msg.timestamp)
+        self._release_due(now)
+        if msg.is_error_frame or msg.is_remote_frame:
+            self._wire(msg, timeout)
+            return
+        arb = msg.arbitration_id
+        plan = self._plan(arb)
+        if not plan.sim_only and self.cut_active(now):
+            self.injected.add("cut_tx", plan.channel, arb, now)
+            return
+        if any([d.fires() for d in plan.enobufs]):  # list: every stream draws
+            self.injected.add("enobufs", plan.channel, arb, now)
+            raise can.CanOperationError("No buffer space available", error_code=errno.ENOBUFS)
+        if not plan.frame:
+            self._wire(msg, timeout)
+            self._release_reordered(arb, now)
+            return
+        fired = [d for d in plan.frame if d.fires()]
+        kinds = {d.spec.kind for d in fired}
+        if "errorframe" in kinds:  # the first attempt is destroyed; the controller retries
+            self._error_frame(now, plan.channel, arb)
+        if "drop" in kinds:
+            self.injected.add("dropped", plan.channel, arb, now)
+            return
+        frame = msg
+        for d in fired:
+            if d.spec.kind == "corrupt" and msg.data:
+                frame = _flip_bit(frame if frame is not msg else _copy(msg), d.aux)
+                self.injected.add("corrupted", plan.channel, arb, now)
+                break
+        copies = 1
+        if "duplicate" in kinds:
+            copies = 2
+            self.injected.add("duplicated", plan.channel, arb, now)
+        if "delay" in kinds:
+            hold = max(d.spec.delay_s for d in fired if d.spec.kind == "delay")
+            heapq.heappush(self._held, (now + hold, next(self._seq), frame, copies))
+            self.injected.add("delayed", plan.channel, arb, now)
+            return
+        if "reorder" in kinds and arb not in self._reorder:
+            self._reorder[arb] = (now, frame, copies)
+            self.injected.add("reordered", plan.channel, arb, now)
+            return
+        self._wire(frame, timeout)
+        for _ in range(copies - 1):
+            self._wire_extra(frame)
+        self._release_reordered(arb, now)
+
+    def _wire(self, frame: can.Message, timeout: float | None = None) -> None:
+        self.inner.send(frame, timeout)
+        if self._sent is not None:
+            self._sent.append(frame)
+
+    def _wire_extra(self, frame: can.Message) -> bool:
+        """Send a frame nobody is waiting on (copy, released frame); failures are counted."""
+        try:
+            self._wire(frame)
+        except can.CanError:
+            self.extra_send_failed += 1
+            return False
+        return True
+
+    def _release_reordered(self, arb: int, now: float) -> None:
+        held = self._reorder.pop(arb, None)
+        if held is not None:
+            _, frame, copies = held
+            self._release(frame, copies, now)
+
+    def _release(self, frame: can.Message, copies: int, now: float) -> int:
+        """Send a held frame (stamped with the release time); returns copies sent."""
+        frame = _copy(frame)
+        frame.timestamp = now
+        return sum(self._wire_extra(frame) for _ in range(copies))
+
+    def _error_frame(self, now: float, channel: str, arb: int) -> None:
+        err = can.Message(timestamp=now, arbitration_id=ERROR_FRAME_ID, is_extended_id=False,
+                          is_error_frame=True, dlc=8, data=ERROR_FRAME_DATA)
+        self.injected.add("error_frames", channel, arb, now)
+        if self._error_tx:
+            try:
+                self._wire(err)
+                return
+            except can.CanError:
+                self._error_tx = False  # this bus cannot carry them: fall back to RX
+        err.is_rx = True
+        self._rx.append(err)
+
+    def _release_due(self, now: float) -> int:
+        """Send held frames whose time has come; returns how many went out."""
+        n = 0
+        held = self._held
+        while held and held[0][0] <= now + TIME_EPS_S:
+            _, _, frame, copies = heapq.heappop(held)
+            arb = frame.arbitration_id
+            plan = self._plan(arb)
+            if not plan.sim_only and self.cut_active(now):
+                self.injected.add("cut_tx", plan.channel, arb, now)
+                continue
+            n += self._release(frame, copies, now)
+        for arb, (t, frame, copies) in list(self._reorder.items()):
+            if now - t >= self.reorder_max_hold_s - TIME_EPS_S and now > t:
+                del self._reorder[arb]
+                n += self._release(frame, copies, now)
+        return n
+
+    def poll(self, now_s: float | None = None) -> int:
+        """Release the held frames that are due at sim time ``now_s`` (default: :meth:`now`).
+
+        The driver calls this once per step before the node steps; returns frames sent."""
+        return self._release_due(self._advance(now_s))
+
+    def release_all(self) -> int:
+        """Send every held frame now (end of a run); returns how many went out."""
+        n = 0
+        now = self.now()
+        while self._held:
+            _, _, frame, copies = heapq.heappop(self._held)
+            n += self._release(frame, copies, now)
+        for arb in list(self._reorder):
+            _, frame, copies = self._reorder.pop(arb)
+            n += self._release(frame, copies, now)
+        return n
+
+    @property
+    def held(self) -> int:
+        """Frames currently held back (delayed or waiting to be reordered)."""
+        return len(self._held) + len(self._reorder)
+
+    def take_sent(self) -> list[can.Message]:
+        """Frames put on the wire since the last call (needs ``track_sent=True``): copies,
+        corrupted and released frames included, dropped and cut ones not, error frames only
+        if sent on TX."""
+        if self._sent is None:
+            raise RuntimeError("FaultyBus(track_sent=True) is needed for take_sent()")
+        out, self._sent = self._sent, []
+        return out
+
+    # --- receive side --------------------------------------------------------------------
+
+    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        """Next frame from the inner bus (already filtered there), minus what a cut takes;
+        error frames injected on RX come first and bypass the ID filters, like SocketCAN's
+        error mask."""
+        if self._rx:
+            self.injected_rx += 1
+            return self._rx.popleft(), True
+        deadline = None if timeout is None else time.monotonic() + timeout
+        while True:
+            left = None if deadline is None else max(0.0, deadline - time.monotonic())
+            msg = self.inner.recv(left)
+            if msg is None:
+                return None, True
+            if self._cuts and not msg.is_error_frame:
+                arb = msg.arbitration_id
+                if not self.codec.is_sim_only(arb):
+                    t = self.now()
+                    if self.cut_active(t):
+                        ch = self.codec.channel_of(arb) or f"0x{arb:03X}"
+                        self.injected.add("cut_rx", ch, arb, t)
+                        self.discarded_rx += 1
+                        continue
+            return msg, True
+
+    # --- passthrough ---------------------------------------------------------------------
+
+    def set_filters(self, filters: Any = None) -> None:
+        """Filters go to the inner bus (kernel filtering on SocketCAN)."""
+        inner = getattr(self, "inner", None)
+        if inner is None:  # BusABC.__init__, before the inner bus is attached
+            self._filters = None
+            return
+        inner.set_filters(filters)
+        self._filters = inner.filters
+
+    @property
+    def filters(self) -> Any:
+        """The inner bus's filters."""
+        return self.inner.filters
+
+    @filters.setter
+    def filters(self, filters: Any) -> None:
+        self.set_filters(filters)
+
+    @property
+    def state(self) -> can.BusState:
+        """The inner bus's state."""
+        return self.inner.state
+
+    @state.setter
+    def state(self, new_state: can.BusState) -> None:
+        self.inner.state = new_state
+
+    @property
+    def protocol(self) -> can.CanProtocol:
+        """The inner bus's protocol."""
+        return self.inner.protocol
+
+    def fileno(self) -> int:
+        """The inner bus's file descriptor (RX-injected error frames do not wake a select)."""
+        return self.inner.fileno()
+
+    def flush_tx_buffer(self) -> None:
+        """Flush the inner bus's TX buffer (held frames stay held)."""
+        self.inner.flush_tx_buffer()
+
+    def shutdown(self) -> None:
+        """Shut down the inner bus; frames still held are discarded."""
+        if self._is_shutdown:
+            return
+        super().shutdown()
+        self._held.clear()
+        self._reorder.clear()
+        self.inner.shutdown()
+
+    def report(self) -> dict[str, Any]:
+        """For summary.json: the specs in effect, what was done, what was held at the end."""
+        out = {"role": self.role, "seed": self.seed, "specs": [str(s) for s in self.specs],
+               "error_frames_on": "tx" if self._error_tx else "rx"}
+        out.update(self.injected.to_dict())
+        out["held"] = self.held
+        out["extra_send_failed"] = self.extra_send_failed
+        return out
+
+
+def _copy(msg: can.Message) -> can.Message:
+    return can.Message(timestamp=msg.timestamp, arbitration_id=msg.arbitration_id,
+                       is_extended_id=msg.is_extended_id, is_remote_frame=msg.is_remote_frame,
+                       is_error_frame=msg.is_error_frame, channel=msg.channel, dlc=msg.dlc,
+                       data=bytearray(msg.data), is_fd=msg.is_fd,
+                       bitrate_switch=msg.bitrate_switch,
+                       error_state_indicator=msg.error_state_indicator)
+
+
+def _flip_bit(msg: can.Message, rng: random.Random) -> can.Message:
+    """Flip one payload bit of ``msg`` in place, chosen by ``rng``."""
+    nbits = len(msg.data) * 8
+    bit = min(int(rng.random() * nbits), nbits - 1)
+    msg.data[bit // 8] ^= 1 << (bit % 8)
+    return msg
+
+
+def wrap_bus(inner: can.BusABC, role: str, specs: Sequence[str | FaultSpec], seed: int,
+             clock: Callable[[], float] | None = None, **kwargs: Any) -> can.BusABC:
+    """``inner`` wrapped in a :class:`FaultyBus` if any spec acts on ``role``, else ``inner``
+    itself (no overhead for runs without faults on that node)."""
+    if not faults_for_role(specs, role, kwargs.get("codec")):
+        return inner
+    return FaultyBus(inner, role, specs, seed, clock, **kwargs)
