@@ -153,7 +153,8 @@ def run_role(role: str, args: argparse.Namespace, arm_needed: bool = False) -> i
         print(f"dphil {role}: {exc}", file=sys.stderr)
         rc = EXIT_ERROR
     finally:
-        if gate is not None and gate.armed and started:
+        if gate is not None and gate.armed and started and \
+                reaches_hardware(info.interface, info.channel):
             zero = gate.zero()
             port.outgoing = None
             port.send(zero, time.time() if args.mode == "realtime" else n * dt)
