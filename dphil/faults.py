@@ -228,10 +228,12 @@ def _parse(text: str, codec: Any) -> FaultSpec:
     if kind == "cut":
         if not (target == "*" or target in ROLES):
             raise ValueError(f"cut needs a role ({', '.join(ROLES)}) or '*', got {target!r}")
-        t0, sep, t1 = arg.partition("-")
-        if not sep:
+        cut_at = next((i for i in range(1, len(arg))
+                       if arg[i] == "-" and arg[i - 1] not in "eE"), None)  # not 1e-3
+        if cut_at is None:
             raise ValueError(f"cut needs an interval T0-T1 in sim seconds, got {arg!r}")
-        start, end = _seconds(t0, "cut start"), _seconds(t1, "cut end")
+        start = _seconds(arg[:cut_at], "cut start")
+        end = _seconds(arg[cut_at + 1:], "cut end")
         if not start < end:
             raise ValueError(f"cut interval must have T0 < T1, got {arg!r}")
         return FaultSpec("cut", target, 1.0, start_s=start, end_s=end)
