@@ -28,7 +28,7 @@ from dphil.realtime import lateness_stats, run_realtime
 from dphil.resources import dbc_path
 from dphil.roles import ROLES, accepted_ids, make_node
 from dphil.scenario import Scenario
-from dphil.sim import Loop, RunResult, collect_traces
+from dphil.sim import Loop, RunResult, collect_events, collect_traces
 from dphil.triggers import PolicyName
 
 Mode = Literal["lockstep", "realtime"]
@@ -222,7 +222,8 @@ def run_hil(sc: Scenario, opts: HilOptions, out: Path | None = None,
     loop.plant.finish(n)
     res = RunResult(sc, opts.trigger, sc.run.seed if seed is None else seed, n, wall,
                     collect_traces(loop), loop.controller.tx,
-                    {p.node.name: p.stats.sent for p in ports}, opts.period_s)
+                    {p.node.name: p.stats.sent for p in ports}, opts.period_s,
+                    collect_events([p.node for p in ports]))
     nodes = {p.node.name: _node_report(p, opts.mode) for p in ports}
     return HilResult(res, monitor.meter.report().data, info, nodes, monitor.meter)
 

@@ -236,5 +236,7 @@ def run_processes(sc: Any, opts: Any, out: Path | None, progress: Any, seed: int
             tx = role_tx
         nodes[role] = json.loads((work / f"{role}.json").read_text())
     frames = {r: nodes[r]["port"]["sent"] for r in ROLES}
-    res = RunResult(sc, opts.trigger, sc.run.seed, n, wall, traces, tx, frames, opts.period_s)
+    events = sorted((int(k), r, str(t)) for r in ROLES for k, t in nodes[r].pop("events", []))
+    res = RunResult(sc, opts.trigger, sc.run.seed, n, wall, traces, tx, frames, opts.period_s,
+                    events)
     return HilResult(res, monitor.meter.report().data, info, nodes, monitor.meter)

@@ -52,7 +52,7 @@ def make_node(role: str, sc: Scenario, trigger: PolicyName = "self",
     if role == "controller":
         return ControllerNode(sc, make_policies(trigger, sc.trigger, period_s))
     n = int(role[3:])
-    return ThrusterEcu(n, sc.thrusters[n - 1], sc.protocol, run.dt_s)
+    return ThrusterEcu(n, sc.thrusters[n - 1], sc.protocol, run.dt_s, sc.watchdog)
 
 
 def accepted_ids(role: str, codec: Codec) -> set[int]:

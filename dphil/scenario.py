@@ -54,6 +54,26 @@ class ProtocolParams:
 
 
 @dataclass(frozen=True)
+class WatchdogParams:
+    """Liveness bounds and the reactions to a lost node (issue 5; DNV-ST-0373 failure modes)."""
+
+    controller_timeout_s: float = 2.5  # ECU: no heartbeat or command from the controller
+    failsafe_hold_s: float = 2.0  # ECU in failsafe: hold the last pitch this long
+    failsafe_ramp_per_s: float = 0.2  # then ramp the pitch ratio to zero at this rate
+    feedback_timeout_s: float = 2.5  # controller: no feedback from an ECU -> thruster failed
+    measurement_timeout_s: float = 0.1  # controller: position/heading older than this is stale
+    thrust_timeout_s: float = 2.5  # plant: a thruster silent this long produces no thrust
+
+    def __post_init__(self) -> None:
+        for name in ("controller_timeout_s", "feedback_timeout_s", "measurement_timeout_s",
+                     "thrust_timeout_s", "failsafe_ramp_per_s"):
+            if getattr(self, name) <= 0.0:
+                raise ValueError(f"{name} must be > 0")
+        if self.failsafe_hold_s < 0.0:
+            raise ValueError("failsafe_hold_s must be >= 0")
+
+
+@dataclass(frozen=True)
 class Scenario:
     """Everything a run needs."""
 
@@ -67,6 +87,7 @@ class Scenario:
     trigger: TriggerParams = field(default_factory=TriggerParams)
     environment: EnvironmentParams = field(default_factory=EnvironmentParams)
     protocol: ProtocolParams = field(default_factory=ProtocolParams)
+    watchdog: WatchdogParams = field(default_factory=WatchdogParams)
 
     def __post_init__(self) -> None:
         kinds = [t.kind for t in self.thrusters]

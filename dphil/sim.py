@@ -67,6 +67,7 @@ class RunResult:
     tx: list[tuple[int, str, float]]  # controller transmissions: (step, channel, value)
     frames: dict[str, int] = field(default_factory=dict)  # messages published, per sender
     period_s: float | None = None
+    events: list[tuple[int, str, str]] = field(default_factory=list)  # (step, node, what)
 
     @property
     def time_s(self) -> np.ndarray:
@@ -110,6 +111,8 @@ class RunResult:
             "channels": channels,
             "total_transmissions": int(sum(c["tc"] for c in channels)),
             "frames": dict(self.frames),
+            "events": [{"t_s": k * dt, "node": node, "event": text}
+                       for k, node, text in sorted(self.events)],
             "bounded": {
                 "finite": finite,
                 "lambda_hat_min": float(lam.min()),
@@ -144,6 +147,11 @@ def collect_traces(loop: Loop) -> dict[str, np.ndarray]:
         for key, arr in node.trace.items():
             out[f"{node.name}.{key}"] = arr
     return out
+
+
+def collect_events(nodes: list[Node]) -> list[tuple[int, str, str]]:
+    """Every node's detections and reactions, in time order."""
+    return sorted((k, node.name, text) for node in nodes for k, text in node.events)
 
 
 def matched_period(total_tx: int, n_channels: int, duration_s: float, dt_s: float) -> float:
@@ -190,5 +198,6 @@ def simulate(sc: Scenario, trigger: PolicyName = "self", duration_s: float | Non
     run_loop(loop, sc, transport, n, progress)
     wall = time.perf_counter() - t0
     return RunResult(sc, trigger, seed, n, wall, collect_traces(loop), loop.controller.tx,
-                     counts, period_s if trigger in ("periodic", "periodic-matched") else None)
+                     counts, period_s if trigger in ("periodic", "periodic-matched") else None,
+                     collect_events(loop.nodes))
 

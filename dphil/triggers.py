@@ -68,6 +68,11 @@ class TransmissionPolicy(ABC):
         """The channel transmitted at ``t_s`` a value of magnitude ``value_mag``; ``rate`` is
         |d(omega)/dt| at that instant."""
 
+    @abstractmethod
+    def force(self) -> None:
+        """Transmit at the next opportunity (the allocation changed: a thruster was lost or
+        came back, so every held command is stale)."""
+
 
 class SelfTriggered(TransmissionPolicy):
     """Eq. (23)-(24): t_{k+1} = t_k + (delta |v_p(t_k)| + epsilon) / max(D, |omega-dot(t_k)|)."""
@@ -86,6 +91,9 @@ class SelfTriggered(TransmissionPolicy):
     def on_transmit(self, t_s: float, value_mag: float, rate: float) -> None:
         self.t_next = t_s + self.interval(value_mag, rate)
 
+    def force(self) -> None:
+        self.t_next = float("-inf")
+
 
 class Periodic(TransmissionPolicy):
     """Time-triggered: one frame every ``period_s``."""
@@ -99,6 +107,9 @@ class Periodic(TransmissionPolicy):
 
     def on_transmit(self, t_s: float, value_mag: float, rate: float) -> None:
         self.t_next = t_s + self.period_s
+
+    def force(self) -> None:
+        self.t_next = float("-inf")
 
 
 class EventTriggered(TransmissionPolicy):
@@ -115,6 +126,9 @@ class EventTriggered(TransmissionPolicy):
 
     def on_transmit(self, t_s: float, value_mag: float, rate: float) -> None:
         self.started = True
+
+    def force(self) -> None:
+        self.started = False
 
 
 def make_policies(name: PolicyName, p: TriggerParams,

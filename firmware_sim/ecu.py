@@ -1,6 +1,12 @@
 """One thruster ECU: last received pitch ratio p_s (and bearing, for the azimuth), hysteresis
 (eq. (5), solved exactly per step by dphil.hysteresis), optional pitch-servo and slew rate
-limits, thrust kappa * u_p, feedback on change or at least every ``feedback_period_s``."""
+limits, thrust kappa * u_p, feedback on change or at least every ``feedback_period_s``.
+
+Watchdog: if neither a heartbeat nor a command of the controller arrives within
+``controller_timeout_s``, the ECU goes to failsafe: it holds the last pitch for
+``failsafe_hold_s``, then ramps the pitch ratio to zero at ``failsafe_ramp_per_s``, and reports
+FAILSAFE in its status; it leaves failsafe as soon as the controller is heard again.
+"""
 
 from __future__ import annotations
 
@@ -18,7 +24,7 @@ from dphil.messages import (
 )
 from dphil.nodes.base import Node
 from dphil.plant import wrap_pi
-from dphil.scenario import ProtocolParams
+from dphil.scenario import ProtocolParams, WatchdogParams
 from dphil.thrusters import ThrusterParams, signed_sqrt
 
 
@@ -26,7 +32,7 @@ class ThrusterEcu(Node):
     """The ECU of thruster ``number`` (1..6)."""
 
     def __init__(self, number: int, params: ThrusterParams, protocol: ProtocolParams,
-                 dt_s: float) -> None:
+                 dt_s: float, watchdog: WatchdogParams | None = None) -> None:
         super().__init__()
         self.number = number
         self.name = f"ecu{number}"
@@ -47,6 +53,10 @@ class ThrusterEcu(Node):
         self._fb_every = max(1, round(protocol.feedback_period_s / dt_s))
         self._hb_every = max(1, round(protocol.heartbeat_period_s / dt_s))
         self.node_id = int(NodeId.ecu(number))
+        self.watchdog = watchdog or WatchdogParams()
+        self._heard = True  # the controller counts as heard at start-up
+        self._last_heard_k = 0
+        self.failsafe_since: int | None = None
 
     def start(self, n_steps: int) -> None:
         """Allocate the trace for a run of ``n_steps``."""
@@ -56,8 +66,35 @@ class ThrusterEcu(Node):
         if isinstance(msg, Command):
             if msg.channel == self.pitch_channel:
                 self.p_target = min(1.0, max(-1.0, msg.value))
+                self._heard = True
             elif msg.channel == self.bearing_channel:
                 self.bearing_target = math.radians(msg.value)
+                self._heard = True
+        elif isinstance(msg, Heartbeat) and msg.node == int(NodeId.CONTROLLER):
+            self._heard = True
+
+    def _watchdog(self, k: int) -> None:
+        """Failsafe when the controller is lost: hold, then ramp the pitch to zero."""
+        wd = self.watchdog
+        if self._heard:
+            self._heard = False
+            self._last_heard_k = k
+            if self.failsafe_since is not None:
+                self.failsafe_since = None
+                self.event(k, "controller heard again: failsafe left")
+            return
+        age_s = (k - self._last_heard_k) * self.dt
+        if self.failsafe_since is None:
+            if age_s > wd.controller_timeout_s:
+                self.failsafe_since = k
+                self.event(k, f"controller lost ({age_s:.2f} s silent): failsafe, holding "
+                              f"pitch {self.p_target:+.3f}")
+            return
+        if (k - self.failsafe_since) * self.dt >= wd.failsafe_hold_s and self.p_target != 0.0:
+            step = wd.failsafe_ramp_per_s * self.dt
+            self.p_target = math.copysign(max(0.0, abs(self.p_target) - step), self.p_target)
+            if self.p_target == 0.0:
+                self.event(k, "failsafe: pitch ramped to zero")
 
     @property
     def thrust_n(self) -> float:
@@ -85,11 +122,14 @@ class ThrusterEcu(Node):
 
     def step(self, k: int) -> list[Message]:
         out: list[Message] = []
+        self._watchdog(k)
         self._servo()
         thrust = self.thrust_n
         status = ThrusterStatus.READY
         if abs(self.u) > 1.0:
             status |= ThrusterStatus.SATURATED
+        if self.failsafe_since is not None:
+            status |= ThrusterStatus.FAILSAFE
         self.status = status
         bearing_deg = math.degrees(self.bearing)
         last = self._last_fb

@@ -5,8 +5,8 @@ import math
 import pytest
 
 from dphil import hysteresis
-from dphil.messages import Command, Heartbeat, ThrusterFeedback
-from dphil.scenario import ProtocolParams
+from dphil.messages import Command, Heartbeat, ThrusterFeedback, ThrusterStatus
+from dphil.scenario import ProtocolParams, WatchdogParams
 from dphil.thrusters import ThrusterParams
 from firmware_sim.ecu import ThrusterEcu
 
@@ -44,7 +44,7 @@ def test_periodic_feedback_and_heartbeat():
 def test_pitch_rate_limit_reaches_same_state_as_a_jump():
     """Rate-independence of eq. (5): a rate-limited ramp ends where the jump ends."""
     slow = ThrusterParams("t", "tunnel", 30.0, 0.0, 150e3, pitch_rate_per_s=0.1)
-    ecu = ThrusterEcu(3, slow, ProtocolParams(), 0.01)
+    ecu = ThrusterEcu(3, slow, ProtocolParams(), 0.01, WatchdogParams(controller_timeout_s=60))
     ecu.handle(Command("p3", 0.6))
     ecu.step(0)
     assert ecu.p_cmd == pytest.approx(0.001)
@@ -56,7 +56,7 @@ def test_pitch_rate_limit_reaches_same_state_as_a_jump():
 
 def test_saturation_and_bearing():
     az = ThrusterParams("a", "azimuth", 22.0, 0.0, 150e3, bearing_rate_deg_s=10.0)
-    ecu = ThrusterEcu(6, az, ProtocolParams(), 0.01)
+    ecu = ThrusterEcu(6, az, ProtocolParams(), 0.01, WatchdogParams(controller_timeout_s=60))
     ecu.handle(Command("p6", 1.0))
     ecu.handle(Command("beta6", 90.0))
     out = ecu.step(0)
@@ -66,3 +66,38 @@ def test_saturation_and_bearing():
     for k in range(1, 1000):
         ecu.step(k)
     assert math.degrees(ecu.bearing) == pytest.approx(90.0)
+
+
+def test_failsafe_hold_then_ramp_to_zero_then_recover():
+    wd = WatchdogParams(controller_timeout_s=0.5, failsafe_hold_s=1.0, failsafe_ramp_per_s=0.5)
+    ecu = ThrusterEcu(3, PARAMS, ProtocolParams(), 0.01, wd)
+    ecu.handle(Command("p3", 0.6))
+    statuses = {}
+    for k in range(400):
+        if k < 20:
+            ecu.handle(Heartbeat(0x01, 5))  # controller alive for the first 0.2 s
+        fb = feedback(ecu.step(k))
+        if fb:
+            statuses[k] = fb[0].status
+    # silent from step 20: failsafe once 0.5 s have passed
+    assert ecu.failsafe_since is not None and 70 <= ecu.failsafe_since <= 72
+    assert statuses[ecu.failsafe_since] & ThrusterStatus.FAILSAFE
+    # hold for 1 s, then 0.6 at 0.5/s takes 1.2 s: zero by ~3 s after the silence began
+    assert ecu.p_target == 0.0
+    assert ecu.p_cmd == 0.0
+    texts = [t for _, t in ecu.events]
+    assert texts[0].startswith("controller lost") and "ramped to zero" in texts[1]
+    ecu.handle(Heartbeat(0x01, 5))
+    fb = feedback(ecu.step(400))
+    assert ecu.failsafe_since is None and not fb[0].status & ThrusterStatus.FAILSAFE
+    assert "failsafe left" in ecu.events[-1][1]
+
+
+def test_commands_keep_the_watchdog_quiet():
+    wd = WatchdogParams(controller_timeout_s=0.5)
+    ecu = ThrusterEcu(1, PARAMS, ProtocolParams(), 0.01, wd)
+    for k in range(500):
+        if k % 40 == 0:
+            ecu.handle(Command("p1", 0.1))
+        ecu.step(k)
+    assert ecu.failsafe_since is None and ecu.events == []

@@ -160,7 +160,8 @@ def run_role(role: str, args: argparse.Namespace, arm_needed: bool = False) -> i
             port.send(zero, time.time() if args.mode == "realtime" else n * dt)
             say(f"commanded zero pitch on {len(zero)} channels")
         bus.shutdown()
-    report: dict[str, Any] = {"role": role, "bus": info.describe(), **port.report()}
+    report: dict[str, Any] = {"role": role, "bus": info.describe(), **port.report(),
+                              "events": [[k, text] for k, text in node.events]}
     if gate is not None:
         report["safety"] = gate.report()
     if args.mode == "realtime":

@@ -22,6 +22,11 @@ class Node(ABC):
 
     def __init__(self) -> None:
         self.trace: dict[str, np.ndarray] = {}
+        self.events: list[tuple[int, str]] = []  # (step, what happened): the fault timeline
+
+    def event(self, k: int, text: str) -> None:
+        """Record a detection or reaction at step ``k`` for the report's timeline."""
+        self.events.append((k, text))
 
     @abstractmethod
     def handle(self, msg: Message) -> None:

@@ -1,5 +1,12 @@
 """The DP controller node: NN observer, backstepping law, allocation and one transmission
-policy per channel; it sends a channel's command only when that channel's policy says so."""
+policy per channel; it sends a channel's command only when that channel's policy says so.
+
+Watchdogs: a thruster whose feedback stays away for ``feedback_timeout_s`` (ECU dead, feedback
+lost) or that reports FAILSAFE or FAULT is taken out of the allocation (degraded mode, as for a
+DP class 2 single failure) and every channel is re-sent at once; it is taken back when its
+feedback returns healthy.  A position measurement older than ``measurement_timeout_s`` is stale:
+the observer then runs on its own prediction (dead reckoning) until a fresh one arrives.
+"""
 
 from __future__ import annotations
 
@@ -17,6 +24,7 @@ from dphil.messages import (
     NodeId,
     PositionMeasurement,
     ThrusterFeedback,
+    ThrusterStatus,
 )
 from dphil.nodes.base import Node
 from dphil.observer import NnObserver
@@ -54,6 +62,17 @@ class ControllerNode(Node):
         self._rate_a = math.exp(-self.dt / sc.trigger.omega_dot_filter_s)
         self.hb_every = max(1, round(sc.protocol.heartbeat_period_s / self.dt))
         self.tx: list[tuple[int, str, float]] = []  # (step, channel, value sent)
+        wd = sc.watchdog
+        self._fb_timeout = max(1, round(wd.feedback_timeout_s / self.dt))
+        self._meas_timeout = max(1, round(wd.measurement_timeout_s / self.dt))
+        self._fb_heard = [True] * 6
+        self._fb_healthy = [True] * 6
+        self._fb_last_k = [0] * 6
+        self.enabled = [True] * 6  # thrusters in the allocation
+        self._meas_heard = False
+        self._meas_last_k = 0
+        self.stale = False
+        self.stale_steps = 0
 
     def start(self, n_steps: int) -> None:
         """Allocate the trace for a run of ``n_steps``."""
@@ -64,11 +83,53 @@ class ControllerNode(Node):
         if isinstance(msg, PositionMeasurement):
             self.eta = np.array([msg.x_m, msg.y_m, math.radians(msg.psi_deg)])
             self.have_measurement = True
+            self._meas_heard = True
         elif isinstance(msg, ThrusterFeedback):
             i = msg.thruster - 1
             if 0 <= i < 6:
                 self.thrust_fb[i] = msg.thrust_n
                 self.bearing_fb[i] = math.radians(msg.bearing_deg)
+                self._fb_heard[i] = True
+                self._fb_healthy[i] = not msg.status & (ThrusterStatus.FAILSAFE
+                                                         | ThrusterStatus.FAULT)
+
+    def _watch_thrusters(self, k: int) -> None:
+        """Degraded mode: drop a silent or unhealthy thruster, take it back when it returns."""
+        changed = False
+        for i in range(6):
+            if self._fb_heard[i]:
+                self._fb_heard[i] = False
+                self._fb_last_k[i] = k
+            silent = k - self._fb_last_k[i] > self._fb_timeout
+            ok = not silent and self._fb_healthy[i]
+            if ok != self.enabled[i]:
+                self.enabled[i] = ok
+                changed = True
+                if ok:
+                    self.event(k, f"thruster {i + 1} back: re-allocated over "
+                                  f"{sum(self.enabled)} thrusters")
+                else:
+                    why = "no feedback" if silent else "failsafe/fault status"
+                    self.event(k, f"thruster {i + 1} lost ({why}): re-allocated over "
+                                  f"{sum(self.enabled)} thrusters")
+                    self.thrust_fb[i] = 0.0  # its last report no longer acts on the ship
+        if changed:
+            self.alloc.set_enabled(tuple(self.enabled))
+            for pol in self.policies:
+                pol.force()
+
+    def _watch_measurement(self, k: int) -> bool:
+        """True if the measurement is fresh; a stale one is replaced by the observer's own."""
+        if self._meas_heard:
+            self._meas_heard = False
+            self._meas_last_k = k
+        stale = k - self._meas_last_k > self._meas_timeout
+        if stale != self.stale:
+            self.stale = stale
+            self.event(k, "position measurement stale: dead reckoning" if stale
+                       else "position measurement fresh again")
+        self.stale_steps += stale
+        return not stale
 
     def tau_applied(self) -> np.ndarray:
         """tau = T(beta) thrust from the thrusters' feedback: what the observer of (12) uses."""
@@ -102,11 +163,12 @@ class ControllerNode(Node):
             out.append(Heartbeat(int(NodeId.CONTROLLER), int(NmtState.OPERATIONAL)))
         if not self.have_measurement:
             return out
+        self._watch_thrusters(k)
         dt = self.dt
-        eta = self.eta
+        obs = self.observer
+        eta = self.eta if self._watch_measurement(k) else obs.eta_hat.copy()
         c, s = math.cos(eta[2]), math.sin(eta[2])
         r = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-        obs = self.observer
         s_v = obs.nn.basis(obs.nu_hat)  # S_v(v-hat), eq. (11)
         f_nn = obs.nn_force(s_v)
         alpha2, v_e, omega = self.law.step(eta, r.T, obs.nu_hat, f_nn, dt)

@@ -39,6 +39,10 @@ class PlantNode(Node):
         self._cols = [column(t, 0.0) for t in sc.thrusters]
         self.tau = (0.0, 0.0, 0.0)
         self._meas_every = max(1, round(sc.protocol.measurement_period_s / self.dt))
+        self._thrust_timeout = max(1, round(sc.watchdog.thrust_timeout_s / self.dt))
+        self._fb_heard = [False] * 6
+        self._fb_last_k = [0] * 6
+        self.silent = [False] * 6
         self._hb_every = max(1, round(sc.protocol.heartbeat_period_s / self.dt))
 
     def start(self, n_steps: int) -> None:
@@ -50,6 +54,7 @@ class PlantNode(Node):
             i = msg.thruster - 1
             if 0 <= i < 6:
                 self.thrust[i] = msg.thrust_n
+                self._fb_heard[i] = True
                 if self.thrusters[i].kind == "azimuth":
                     b = math.radians(msg.bearing_deg)
                     if b != self.bearing[i]:
@@ -65,9 +70,25 @@ class PlantNode(Node):
             n += cn * f
         return x, y, n
 
+    def _watch_thrusters(self, k: int) -> None:
+        """A thruster whose ECU is silent for ``thrust_timeout_s`` produces no thrust (a dead
+        ECU stops its thruster); its thrust returns with its next report."""
+        for i in range(6):
+            if self._fb_heard[i]:
+                self._fb_heard[i] = False
+                self._fb_last_k[i] = k
+                if self.silent[i]:
+                    self.silent[i] = False
+                    self.event(k, f"thruster {i + 1} reporting again")
+            elif not self.silent[i] and k - self._fb_last_k[i] > self._thrust_timeout:
+                self.silent[i] = True
+                self.thrust[i] = 0.0
+                self.event(k, f"thruster {i + 1} silent: no thrust")
+
     def step(self, k: int) -> list[Message]:
         """Integrate [k-1, k] under what was reported during step k-1, then measure eta(k)."""
         tr = self.trace
+        self._watch_thrusters(k)
         if k > 0:
             j = k - 1
             ship = self.ship
