@@ -47,9 +47,13 @@ def test_multiprocess_lockstep_equals_simulation(artefact_dir: Path) -> None:
     assert [(round(t, 6), i, d) for t, i, d in a] == [(round(t, 6), i, d) for t, i, d in b]
     assert sim.tx == hil.run.tx
     assert json.dumps(sim.summary()["metrics"]) == json.dumps(hil.run.summary()["metrics"])
-    # candump saw exactly what dphil's monitor logged (IDs and payloads, in order)
+    # candump saw exactly what dphil's monitor logged: the same frames, each ID's frames in
+    # the same order (frames of different senders may interleave differently per socket on SMP)
     ours = [(i, d) for _, i, d in frames_from_log(artefact_dir / "hil" / "bus.log")]
-    assert [(f.arbitration_id, bytes(f.data)) for f in theirs] == ours
+    seen = [(f.arbitration_id, bytes(f.data)) for f in theirs]
+    assert sorted(seen) == sorted(ours)
+    for arb in {i for i, _ in ours}:
+        assert [d for i, d in seen if i == arb] == [d for i, d in ours if i == arb], hex(arb)
 
 
 def test_busload_equals_canbusload_exact(artefact_dir: Path) -> None:
