@@ -1,0 +1,70 @@
+"""The controller node's watchdogs: degraded mode on a lost thruster, stale measurement."""
+
+import pytest
+
+from dphil.messages import Command, PositionMeasurement, ThrusterFeedback, ThrusterStatus
+from dphil.nodes.controller import ControllerNode
+from dphil.scenario import load_scenario
+from dphil.triggers import make_policies
+
+SC = load_scenario("paper")
+
+
+def node():
+    return ControllerNode(SC, make_policies("self", SC.trigger))
+
+
+def feed(c, k, silent=(), status=ThrusterStatus.READY, measure=True):
+    if measure:
+        c.handle(PositionMeasurement(1.0, 2.0, 150.0))
+    if k % 100 == 0:
+        for n in range(1, 7):
+            if n not in silent:
+                c.handle(ThrusterFeedback(n, 0.1, 1e4, 0.0, int(status)))
+    return c.step(k)
+
+
+def test_lost_thruster_is_taken_out_and_back():
+    c = node()
+    for k in range(300):
+        feed(c, k)
+    assert c.enabled == [True] * 6
+    sent_at = {}
+    for k in range(300, 900):
+        for m in feed(c, k, silent=(1,)):
+            if isinstance(m, Command):
+                sent_at.setdefault(m.channel, []).append(k)
+    assert c.enabled[0] is False and all(c.enabled[1:])
+    lost = [k for k, t in c.events if "thruster 1 lost" in t]
+    assert lost and (lost[0] - 200) * SC.run.dt_s == pytest.approx(2.51, abs=0.02)
+    # every channel re-sent at the re-allocation (within the same step)
+    for ch in ("p2", "p3", "p4", "p5", "p6", "beta6"):
+        assert lost[0] in sent_at[ch], ch
+    assert c.alloc.desired([1e5, 0.0, 0.0])[0] == 0.0  # no force asked of thruster 1
+    for k in range(900, 1000):
+        feed(c, k)
+    assert c.enabled == [True] * 6
+    assert any("thruster 1 back" in t for _, t in c.events)
+
+
+def test_failsafe_status_counts_as_lost():
+    c = node()
+    for k in range(200):
+        feed(c, k, status=ThrusterStatus.READY | ThrusterStatus.FAILSAFE if k >= 100 else
+             ThrusterStatus.READY)
+    assert not any(c.enabled)
+    assert sum('failsafe/fault status' in t for _, t in c.events) == 6
+
+
+def test_stale_measurement_switches_to_dead_reckoning():
+    c = node()
+    for k in range(100):
+        feed(c, k)
+    for k in range(100, 200):
+        feed(c, k, measure=False)
+    assert c.stale and c.stale_steps == 90  # last fresh at step 99, stale from step 110
+    feed(c, 200)
+    assert not c.stale
+    texts = [t for _, t in c.events]
+    assert "position measurement stale: dead reckoning" in texts
+    assert texts[-1] == "position measurement fresh again"
