@@ -22,6 +22,7 @@ import can
 from dphil.bus import BusInfo, BusPort, id_filters, open_bus
 from dphil.busload import BusLoadMeter, Names
 from dphil.codec import Codec
+from dphil.faults import FaultyBus, wrap_bus
 from dphil.lockstep import run_inprocess
 from dphil.messages import Heartbeat, NodeId, PositionMeasurement, SimSync
 from dphil.realtime import lateness_stats, run_realtime
@@ -66,6 +67,7 @@ class HilResult:
     bus: BusInfo
     nodes: dict[str, Any]  # per role: port and codec statistics, lateness
     meter: BusLoadMeter
+    injected: dict[str, Any] = field(default_factory=dict)  # per role: what the faults did
 
     def summary(self) -> dict[str, Any]:
         """The simulate schema plus the bus-load totals and per-node statistics."""
@@ -86,7 +88,45 @@ class HilResult:
             ],
         }
         s["nodes"] = self.nodes
+        s["faults"] = fault_summary(self)
         return s
+
+
+def fault_summary(res: HilResult) -> dict[str, Any]:
+    """summary.json "faults": what was injected, what every receiver detected (E2E statuses
+    and counter-gap losses per message), and one timeline of injections and reactions."""
+    detected: dict[str, dict[str, int]] = {}
+    lost: dict[str, int] = {}
+    for node in res.nodes.values():
+        dec = node.get("decode", {})
+        for name, per in dec.get("messages", {}).items():
+            into = detected.setdefault(name, {})
+            for status, n in per.items():
+                into[status] = into.get(status, 0) + n
+        for name, n in dec.get("lost", {}).items():
+            lost[name] = lost.get(name, 0) + n
+    totals: dict[str, int] = {}
+    timeline: list[dict[str, Any]] = []
+    for role, rep in res.injected.items():
+        for key, n in rep.get("totals", {}).items():
+            totals[key] = totals.get(key, 0) + n
+        for t, kind, ch, arb in rep.get("events", []):
+            timeline.append({"t_s": t, "node": role, "event": f"injected {kind} on {ch}",
+                             "arbitration_id": arb})
+    dt = res.run.scenario.run.dt_s
+    timeline += [{"t_s": k * dt, "node": node, "event": text}
+                 for k, node, text in res.run.events]
+    timeline.sort(key=lambda e: (e["t_s"], e["node"]))
+    return {
+        "specs": list(res.run.scenario.faults.specs),
+        "injected_totals": dict(sorted(totals.items())),
+        "injected": res.injected,
+        "detected": dict(sorted(detected.items())),
+        "lost_by_counter": dict(sorted(lost.items())),
+        "rejected": sum(n for per in detected.values() for st, n in per.items()
+                        if st not in ("OK", "OK_SOME_LOST")),
+        "timeline": timeline,
+    }
 
 
 def _totals(t: dict[str, Any]) -> dict[str, Any]:
@@ -198,11 +238,17 @@ def run_hil(sc: Scenario, opts: HilOptions, out: Path | None = None,
                       dt if opts.mode == "lockstep" else None)
     ports: list[BusPort] = []
     try:
+        run_seed = sc.run.seed if seed is None else seed
+        t_start = [0.0]
+        clock = None if opts.mode == "lockstep" else (lambda: time.monotonic() - t_start[0])
         for role in ROLES:
             codec = Codec.from_dbc()
             node = make_node(role, sc, opts.trigger, opts.period_s, seed)
             accept = accepted_ids(role, codec)
             bus, _ = _open(opts, channel, id_filters(accept))
+            if sc.faults.active:  # the monitor's socket stays clean: it sees the wire
+                bus = wrap_bus(bus, role, sc.faults.specs, sc.faults.seed_for(run_seed),
+                               clock, codec=codec, track_sent=opts.mode == "lockstep")
             ports.append(BusPort(node, bus, codec, accept))
         for p in ports:
             p.node.start(n)  # type: ignore[attr-defined]
@@ -211,7 +257,8 @@ def run_hil(sc: Scenario, opts: HilOptions, out: Path | None = None,
             run_inprocess(ports, n, dt, _MonitorPort(mon_bus, monitor), progress,
                           opts.timeout_s)
         else:
-            _run_realtime_threads(ports, mon_bus, monitor, n, dt, progress)
+            t_start[0] = time.monotonic() + 0.2
+            _run_realtime_threads(ports, mon_bus, monitor, n, dt, progress, t_start[0])
         wall = time.perf_counter() - t0
     finally:
         for p in ports:
@@ -225,7 +272,8 @@ def run_hil(sc: Scenario, opts: HilOptions, out: Path | None = None,
                     {p.node.name: p.stats.sent for p in ports}, opts.period_s,
                     collect_events([p.node for p in ports]))
     nodes = {p.node.name: _node_report(p, opts.mode) for p in ports}
-    return HilResult(res, monitor.meter.report().data, info, nodes, monitor.meter)
+    faults = {p.node.name: p.bus.report() for p in ports if isinstance(p.bus, FaultyBus)}
+    return HilResult(res, monitor.meter.report().data, info, nodes, monitor.meter, faults)
 
 
 def _node_report(port: BusPort, mode: str) -> dict[str, Any]:
@@ -236,12 +284,11 @@ def _node_report(port: BusPort, mode: str) -> dict[str, Any]:
 
 
 def _run_realtime_threads(ports: list[BusPort], mon_bus: can.BusABC, monitor: Monitor,
-                          n: int, dt: float, progress: Any) -> None:
+                          n: int, dt: float, progress: Any, t0: float) -> None:
     """Every node in its own thread on the wall clock; the monitor on a notifier thread."""
     notifier = can.Notifier(mon_bus, [monitor], timeout=0.05)
     stop = threading.Event()
     errors: list[BaseException] = []
-    t0 = time.monotonic() + 0.2
 
     def body(port: BusPort) -> None:
         try:

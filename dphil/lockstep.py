@@ -40,23 +40,36 @@ def run_inprocess(ports: Sequence[BusPort], n_steps: int, dt_s: float,
     expected = {id(p): 0 for p in watchers}
 
     def account(sender: BusPort) -> None:
-        for arb in sender.sent_ids:
-            for p in watchers:
-                if p is not sender and (p.accept is None or arb in p.accept):
-                    expected[id(p)] += 1
+        take = getattr(sender.bus, "take_sent", None)  # a fault wrapper: what really went out
+        wire = [(f.arbitration_id, f.is_error_frame) for f in take()] if take else [
+            (arb, False) for arb in sender.sent_ids]
         sender.sent_ids.clear()
+        for arb, err in wire:
+            for p in watchers:
+                if p is not sender and (err or p.accept is None or arb in p.accept):
+                    expected[id(p)] += 1
 
-    def settle(port: BusPort) -> None:
+    def arrived(port: BusPort) -> int:
+        bus = port.bus  # a cut takes frames off the receive side, an injector adds some
+        return (port.received + getattr(bus, "discarded_rx", 0)
+                - getattr(bus, "injected_rx", 0))
+
+    def settle(port: BusPort, t: float) -> None:
+        poll = getattr(port.bus, "poll", None)
+        if poll is not None:  # release delayed / reordered frames that are due
+            poll(t)
+            if port is not monitor:
+                account(port)
         port.drain()
         want = expected[id(port)]
-        if port.received < want:
-            _wait_for(port, lambda: port.received >= want, timeout_s,
-                      f"{want - port.received} frame(s) already sent to it")
+        if arrived(port) < want:
+            _wait_for(port, lambda: arrived(port) >= want, timeout_s,
+                      f"{want - arrived(port)} frame(s) already sent to it")
 
     for k in range(n_steps):
         t = k * dt_s
         for port in ports:
-            settle(port)
+            settle(port, t)
             out = port.node.step(k)
             if out:
                 port.send(out, t)
@@ -64,11 +77,16 @@ def run_inprocess(ports: Sequence[BusPort], n_steps: int, dt_s: float,
                 port.send([SimSync(k)], t)
             account(port)
         if monitor is not None:
-            settle(monitor)
+            settle(monitor, t)
         if progress is not None and k % every == 0:
             progress(k, n_steps, sum(p.stats.sent for p in ports))
+    for port in ports:  # frames still held by a fault wrapper go out at the end
+        release = getattr(port.bus, "release_all", None)
+        if release is not None:
+            release()
+            account(port)
     if monitor is not None:
-        settle(monitor)
+        settle(monitor, n_steps * dt_s)
 
 
 def _wait_for(port: BusPort, ready: Callable[[], bool], timeout_s: float, what: str) -> None:

@@ -16,6 +16,7 @@ from typing import Any
 from dphil.config import ConfigError, apply_override, from_mapping, parse_override, to_dict
 from dphil.controller import ControllerParams
 from dphil.environment import EnvironmentParams
+from dphil.faults import FaultParams
 from dphil.observer import ObserverParams
 from dphil.plant import ShipParams
 from dphil.thrusters import ThrusterParams
@@ -88,6 +89,7 @@ class Scenario:
     environment: EnvironmentParams = field(default_factory=EnvironmentParams)
     protocol: ProtocolParams = field(default_factory=ProtocolParams)
     watchdog: WatchdogParams = field(default_factory=WatchdogParams)
+    faults: FaultParams = field(default_factory=FaultParams)  # HIL runs only (bus wrappers)
 
     def __post_init__(self) -> None:
         kinds = [t.kind for t in self.thrusters]

@@ -6,10 +6,12 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 from dphil.cli.common import add_output_args, add_scenario_args, scenario_from_args
 from dphil.config import ConfigError
+from dphil.faults import fault_argtype
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -44,6 +46,13 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="period for periodic policies (default dt)")
     p.add_argument("--timeout", type=float, default=30.0, metavar="S",
                    help="lockstep: how long a node waits for its next frame (default 30 s)")
+    p.add_argument("--fault", action="append", default=[], type=fault_argtype,
+                   metavar="KIND:TARGET:ARG",
+                   help="inject a fault (repeatable), e.g. drop:p1:0.05, 'corrupt:*:0.01', "
+                        "cut:ecu1:150-200, delay:pos:0.1@0.05 (see docs/faults.md); adds to the "
+                        "scenario's [faults] specs")
+    p.add_argument("--fault-seed", type=int, default=None, metavar="N",
+                   help="seed of the fault draws (default: the scenario's, else the run seed)")
     p.set_defaults(out=None)
     add_output_args(p, out_required=False)
     p.set_defaults(func=run)
@@ -61,6 +70,11 @@ def run(args: argparse.Namespace) -> int:
     except ConfigError as exc:
         print(f"dphil hil: {exc}", file=sys.stderr)
         return 2
+    if args.fault or args.fault_seed is not None:
+        faults = sc.faults.with_specs(args.fault)
+        if args.fault_seed is not None:
+            faults = replace(faults, seed=args.fault_seed)
+        sc = replace(sc, faults=faults)
     if args.processes and args.interface == "virtual":
         print("dphil hil: --processes needs a bus that crosses processes "
               "(--interface socketcan); python-can's virtual bus works within one process",
