@@ -78,10 +78,12 @@ class PortStats:
     error_frames: int = 0
     foreign: int = 0  # frames outside the accepted IDs (only if the bus does not filter)
     lateness_s: list[float] = field(default_factory=list)
+    sent_by_id: dict[int, int] = field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
         return {"sent": self.sent, "send_retries": self.send_retries,
-                "send_failed": self.send_failed, "error_frames": self.error_frames}
+                "send_failed": self.send_failed, "error_frames": self.error_frames,
+                "sent_by_id": {f"0x{k:03X}": v for k, v in sorted(self.sent_by_id.items())}}
 
 
 class BusPort:
@@ -116,7 +118,9 @@ class BusPort:
             try:
                 self.bus.send(frame)
                 self.stats.sent += 1
-                self.sent_ids.append(frame.arbitration_id)
+                arb = frame.arbitration_id
+                self.sent_ids.append(arb)
+                self.stats.sent_by_id[arb] = self.stats.sent_by_id.get(arb, 0) + 1
                 return True
             except can.CanOperationError as exc:
                 if getattr(exc, "error_code", None) not in (errno.ENOBUFS, None):
