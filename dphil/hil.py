@@ -126,7 +126,36 @@ def fault_summary(res: HilResult) -> dict[str, Any]:
         "rejected": sum(n for per in detected.values() for st, n in per.items()
                         if st not in ("OK", "OK_SOME_LOST")),
         "timeline": timeline,
+        "unbalanced": [r for r in reconcile(res) if not r["balanced"]],
     }
+
+
+def reconcile(res: HilResult) -> list[dict[str, Any]]:
+    """Frame counts per CAN ID and receiver: sent - dropped - cut + duplicated - cut at the
+    receiver must equal what the receiver decoded (in any status).  Nothing vanishes unseen."""
+    codec = Codec.from_dbc()
+    rows = []
+    senders = {role: {int(k, 16): v for k, v in rep["port"]["sent_by_id"].items()}
+               for role, rep in res.nodes.items()}
+    for role, sent_ids in senders.items():
+        inj = res.injected.get(role, {}).get("channels", {})
+        for arb, sent in sorted(sent_ids.items()):
+            ch = codec.channel_of(arb) or f"0x{arb:03X}"
+            name = codec.name_of(arb) or ch
+            done = inj.get(ch, {})
+            on_wire = (sent - done.get("dropped", 0) - done.get("cut_tx", 0)
+                       + done.get("duplicated", 0))
+            for rx in ROLES:
+                if rx == role or arb not in accepted_ids(rx, codec):
+                    continue
+                cut_rx = res.injected.get(rx, {}).get("channels", {}).get(ch, {}).get(
+                    "cut_rx", 0)
+                decoded = sum(res.nodes[rx]["decode"]["messages"].get(name, {}).values())
+                rows.append({"id": f"0x{arb:03X}", "channel": ch, "sender": role,
+                             "receiver": rx, "sent": sent, "on_wire": on_wire,
+                             "cut_rx": cut_rx, "decoded": decoded,
+                             "balanced": on_wire - cut_rx == decoded})
+    return rows
 
 
 def _totals(t: dict[str, Any]) -> dict[str, Any]:

@@ -85,8 +85,8 @@ def run_inprocess(ports: Sequence[BusPort], n_steps: int, dt_s: float,
         if release is not None:
             release()
             account(port)
-    if monitor is not None:
-        settle(monitor, n_steps * dt_s)
+    for port in watchers:  # what was sent in the last step reaches its receivers too
+        settle(port, n_steps * dt_s)
 
 
 def _wait_for(port: BusPort, ready: Callable[[], bool], timeout_s: float, what: str) -> None:
