@@ -525,6 +525,20 @@ def test_from_files_errors(tmp_path: Path) -> None:
         MappedCodec.from_files(DBC, ok)
 
 
+def test_the_complete_example_in_the_docs_loads() -> None:
+    text = (ROOT / "docs" / "mapping.md").read_text()
+    block = text.split("## Complete example", 1)[1].split("```toml\n", 1)[1].split("```", 1)[0]
+    c = MappedCodec(DB, tomllib.loads(block), "docs/mapping.md")
+    assert c.channel_of(0x0CFF1680) == "p6+beta6"
+    with pytest.raises(EncodeError, match=r"outside \[-0.8, 0.8\]"):
+        c.encode(Command("p6", 0.9))
+    fb = c.encode(ThrusterFeedback(6, 0.1, 1e4, -90.0, int(ThrusterStatus.FAULT)))
+    assert _vendor(fb)["State"] == 1 and _vendor(fb)["AzimuthActual"] == pytest.approx(270.0)
+    assert c.decode(fb).message == ThrusterFeedback(6, 0.1, 1e4, -90.0, READY)
+    assert c.decode(c.encode(Heartbeat(int(NodeId.ECU1), int(NmtState.OPERATIONAL)))).ok
+    assert not c.carries(Heartbeat(int(NodeId.PLANT), int(NmtState.OPERATIONAL)))
+
+
 # --- one simulated ECU against the vendor bus, through the CLI -------------------------------
 
 
