@@ -485,10 +485,10 @@ class MappedCodec:
                     lo, hi = max(lo, -1.0), min(hi, 1.0)
                     if min(b, hi) <= max(a, lo):
                         raise ConfigError(f"{w}: {desc}: no pitch ratio in [{lo:g}, {hi:g}] "
-                                          "reaches it (a pitch in % needs scale = 100)")
+                                          "reaches it (for a pitch in %, scale = 100)")
                     if step > 2.0 / MIN_PITCH_STEPS:
                         raise ConfigError(f"{w}: {desc}: fewer than {MIN_PITCH_STEPS} steps "
-                                          "across [-1, 1] (a pitch in % needs scale = 100)")
+                                          "across [-1, 1] (for a pitch in %, scale = 100)")
         return _Field(attr, sig.name, key, kind, scale, offset, lo, hi, half_step, conv,
                       raw_lo, raw_hi, modulus, to_raw, from_raw)
 

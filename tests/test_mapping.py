@@ -651,3 +651,41 @@ data_id = 0x1234
 counter = "Cnt"
 crc_kind = "none"
 """
+
+
+@pytest.mark.xfail(reason="needs the BusPort change (skip NotCarried, deliver res.messages)",
+                   strict=False)
+def test_bus_port_delivers_shared_frames_and_skips_what_the_bus_does_not_carry() -> None:
+    from dphil.bus import BusPort
+    from dphil.nodes.base import Node
+
+    class Sink(Node):
+        def __init__(self) -> None:
+            super().__init__()
+            self.got: list[Any] = []
+
+        def handle(self, msg: Any) -> None:
+            self.got.append(msg)
+
+        def step(self, k: int) -> list[Any]:
+            return []
+
+    db = cantools.database.load_string(SMALL_DBC, strict=True)
+    tables = tomllib.loads(SMALL_MAPPING)
+    channel = f"mapping-port-{time.monotonic_ns()}"
+    tx_bus = can.Bus(interface="virtual", channel=channel)
+    rx_bus = can.Bus(interface="virtual", channel=channel)
+    try:
+        sink = Sink()
+        tx = BusPort(Sink(), tx_bus, MappedCodec(db, tables, "small.toml"))
+        rx = BusPort(sink, rx_bus, MappedCodec(db, tables, "small.toml"))
+        tx.send([Heartbeat(int(NodeId.CONTROLLER), int(NmtState.OPERATIONAL)),
+                 Command("beta6", 30.0)], 0.0)
+        assert tx.stats.sent == 1
+        frame = rx_bus.recv(1.0)
+        assert frame is not None
+        rx.dispatch(frame)
+        assert sink.got == [Command("p1", 0.0), Command("beta6", 30.0)]
+    finally:
+        tx_bus.shutdown()
+        rx_bus.shutdown()
