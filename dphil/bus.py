@@ -17,6 +17,7 @@ from typing import Any
 import can
 
 from dphil.codec import Codec, DecodeResult
+from dphil.mapping import NotCarried
 from dphil.messages import Message, SimAck, SimSync
 from dphil.nodes.base import Node
 
@@ -63,9 +64,11 @@ def open_bus(interface: str | None, channel: str | None, bitrate: int | None = N
     return bus, info
 
 
-def id_filters(ids: Iterable[int]) -> list[dict[str, Any]]:
-    """python-can acceptance filters for exactly these 11-bit IDs."""
-    return [{"can_id": i, "can_mask": 0x7FF, "extended": False} for i in sorted(set(ids))]
+def id_filters(ids: Iterable[int], extended: Iterable[int] = ()) -> list[dict[str, Any]]:
+    """python-can acceptance filters for exactly these IDs (29-bit for those in ``extended``)."""
+    ext = set(extended)
+    return [{"can_id": i, "can_mask": 0x1FFFFFFF if i in ext else 0x7FF, "extended": i in ext}
+            for i in sorted(set(ids))]
 
 
 @dataclass
@@ -109,7 +112,10 @@ class BusPort:
         if self.outgoing is not None:
             messages = self.outgoing(timestamp, list(messages))
         for msg in messages:
-            frame = self.codec.encode(msg, timestamp)
+            try:
+                frame = self.codec.encode(msg, timestamp)
+            except NotCarried:  # a real bus through a mapping may lack e.g. this heartbeat
+                continue
             self.send_frame(frame)
 
     def send_frame(self, frame: can.Message) -> bool:
@@ -143,13 +149,13 @@ class BusPort:
         res = self.codec.decode(frame)
         if not res.ok:
             return res
-        msg = res.message
-        if isinstance(msg, SimSync):
-            self.sync.append(msg)
-        elif isinstance(msg, SimAck):
-            self.acks.append(msg)
-        else:
-            self.node.handle(msg)
+        for msg in getattr(res, "messages", None) or (res.message,):  # a shared frame: several
+            if isinstance(msg, SimSync):
+                self.sync.append(msg)
+            elif isinstance(msg, SimAck):
+                self.acks.append(msg)
+            else:
+                self.node.handle(msg)
         return res
 
     def drain(self) -> int:

@@ -281,6 +281,10 @@ class Codec:
         spec = self._by_id.get(arbitration_id)
         return bool(spec and spec.sim_only)
 
+    def is_extended(self, arbitration_id: int) -> bool:
+        """False: dphil.dbc has 11-bit IDs only (a MappedCodec may have 29-bit ones)."""
+        return False
+
     def ids_of(self, cls: type, key: Any = None) -> list[int]:
         """CAN IDs carrying messages of class ``cls`` (and, if given, of that channel,
         thruster or node): what a receiver accepts."""

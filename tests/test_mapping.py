@@ -653,8 +653,6 @@ crc_kind = "none"
 """
 
 
-@pytest.mark.xfail(reason="needs the BusPort change (skip NotCarried, deliver res.messages)",
-                   strict=False)
 def test_bus_port_delivers_shared_frames_and_skips_what_the_bus_does_not_carry() -> None:
     from dphil.bus import BusPort
     from dphil.nodes.base import Node

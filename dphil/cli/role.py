@@ -11,6 +11,7 @@ import argparse
 import json
 import signal
 import sys
+import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -92,8 +93,8 @@ def run_role(role: str, args: argparse.Namespace, arm_needed: bool = False) -> i
         kwargs["receive_own_messages"] = False
     try:
         bus, info = open_bus(args.interface, args.channel, args.bitrate,
-                             can_filters=id_filters(accept) if args.interface != "virtual"
-                             else None, **kwargs)
+                             can_filters=id_filters(accept, filter(codec.is_extended, accept))
+                             if args.interface != "virtual" else None, **kwargs)
     except Exception as exc:  # python-can raises many kinds; say which bus failed
         print(f"dphil {role}: cannot open bus ({args.interface or 'from config'}, "
               f"{args.channel or 'from config'}): {exc}", file=sys.stderr)
@@ -122,7 +123,8 @@ def run_role(role: str, args: argparse.Namespace, arm_needed: bool = False) -> i
     def on_term(signum: int, frame: Any) -> None:
         raise KeyboardInterrupt
 
-    signal.signal(signal.SIGTERM, on_term)
+    if threading.current_thread() is threading.main_thread():  # signal handlers: main only
+        signal.signal(signal.SIGTERM, on_term)
     rc = EXIT_OK
     started = False
     try:
