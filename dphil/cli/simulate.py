@@ -36,8 +36,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-def print_summary(summary: dict, file=sys.stdout) -> None:
+def print_summary(summary: dict, file=None) -> None:
     """Human-readable key figures of a run."""
+    file = file or sys.stdout
     m = summary["metrics"]
     sk = m["station_keeping"]
     print(f"scenario {summary['scenario']}  trigger {summary['trigger']}  seed {summary['seed']}  "
