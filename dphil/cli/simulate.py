@@ -68,6 +68,10 @@ def run(args: argparse.Namespace) -> int:
         return 2
     from dphil.buslog import FrameTap
 
+    if sc.faults.active:
+        print(f"dphil simulate: the scenario's faults ({', '.join(sc.faults.specs)}) act on a "
+              "bus and are ignored here; run it with `dphil hil`", file=sys.stderr)
+
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     tap = FrameTap(out / "bus.log", sc.run.dt_s) if not args.no_bus_log else None
