@@ -44,3 +44,14 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
     if args.seed is not None:
         run = replace(run, seed=args.seed)
     return replace(sc, run=run)
+
+
+def scenario_or_report(args: argparse.Namespace, command: str) -> Scenario | None:
+    """:func:`scenario_from_args`, or None after printing the error (exit code 2 follows)."""
+    import sys
+
+    try:
+        return scenario_from_args(args)
+    except ConfigError as exc:
+        print(f"dphil {command}: {exc}", file=sys.stderr)
+        return None

@@ -8,8 +8,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from dphil.cli.common import add_output_args, add_scenario_args, scenario_from_args
-from dphil.config import ConfigError
+from dphil.cli.common import add_output_args, add_scenario_args, scenario_or_report
 
 #: The paper's Table 2 (proposed algorithm) and Table 3, for the side-by-side table.
 PAPER_TABLE2 = {
@@ -98,10 +97,8 @@ def run(args: argparse.Namespace) -> int:
     from dphil.progress import progress_bar
     from dphil.sim import matched_period, simulate
 
-    try:
-        sc = scenario_from_args(args)
-    except ConfigError as exc:
-        print(f"dphil compare: {exc}", file=sys.stderr)
+    sc = scenario_or_report(args, "compare")
+    if sc is None:
         return 2
     out = Path(args.out)
     summaries: dict[str, dict[str, Any]] = {}

@@ -9,8 +9,7 @@ import sys
 from dataclasses import replace
 from pathlib import Path
 
-from dphil.cli.common import add_output_args, add_scenario_args, scenario_from_args
-from dphil.config import ConfigError
+from dphil.cli.common import add_output_args, add_scenario_args, scenario_or_report
 from dphil.faults import fault_argtype
 
 
@@ -65,10 +64,8 @@ def run(args: argparse.Namespace) -> int:
     from dphil.output import write_json, write_run
     from dphil.progress import progress_bar
 
-    try:
-        sc = scenario_from_args(args)
-    except ConfigError as exc:
-        print(f"dphil hil: {exc}", file=sys.stderr)
+    sc = scenario_or_report(args, "hil")
+    if sc is None:
         return 2
     if args.fault or args.fault_seed is not None:
         faults = sc.faults.with_specs(args.fault)

@@ -7,8 +7,7 @@ import json
 import sys
 from pathlib import Path
 
-from dphil.cli.common import add_output_args, add_scenario_args, scenario_from_args
-from dphil.config import ConfigError
+from dphil.cli.common import add_output_args, add_scenario_args, scenario_or_report
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -61,10 +60,8 @@ def run(args: argparse.Namespace) -> int:
     from dphil.progress import progress_bar
     from dphil.sim import simulate
 
-    try:
-        sc = scenario_from_args(args)
-    except ConfigError as exc:
-        print(f"dphil simulate: {exc}", file=sys.stderr)
+    sc = scenario_or_report(args, "simulate")
+    if sc is None:
         return 2
     from dphil.buslog import FrameTap
 
