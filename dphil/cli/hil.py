@@ -114,6 +114,18 @@ def run(args: argparse.Namespace) -> int:
         from dphil.cli.simulate import print_summary
 
         print_summary(summary)
+        if args.mode == "realtime":
+            print(f"{'node':12} {'steps':>6} {'p50 ms':>8} {'p99 ms':>8} {'max ms':>8}  "
+                  "(lateness of each step's sends against its scheduled instant)")
+            for role, node in res.nodes.items():
+                lat = node.get("lateness") or {}
+                if lat.get("steps"):
+                    print(f"{role:12} {lat['steps']:>6} {lat['p50_ms']:>8.2f} "
+                          f"{lat['p99_ms']:>8.2f} {lat['max_ms']:>8.2f}")
+        if sc.faults.active:
+            f = summary["faults"]
+            print(f"faults: injected {f['injected_totals']}; rejected by receivers "
+                  f"{f['rejected']}; unbalanced IDs {len(f['unbalanced'])}")
         print(format_table(res.busload))
         print(f"bus: {res.bus.describe()}; written to {out}/")
     return 0
