@@ -55,9 +55,8 @@ def run_inprocess(ports: Sequence[BusPort], n_steps: int, dt_s: float,
                 - getattr(bus, "injected_rx", 0))
 
     def settle(port: BusPort, t: float) -> None:
-        poll = getattr(port.bus, "poll", None)
-        if poll is not None:  # release delayed / reordered frames that are due
-            poll(t)
+        if getattr(port.bus, "poll", None) is not None:  # delayed / reordered frames due
+            _poll_faults(port, t)
             if port is not monitor:
                 account(port)
         port.drain()
@@ -87,6 +86,13 @@ def run_inprocess(ports: Sequence[BusPort], n_steps: int, dt_s: float,
             account(port)
     for port in watchers:  # what was sent in the last step reaches its receivers too
         settle(port, n_steps * dt_s)
+
+
+def _poll_faults(port: BusPort, t: float) -> None:
+    """Let a fault wrapper release the delayed frames due at sim time ``t``."""
+    poll = getattr(port.bus, "poll", None)
+    if poll is not None:
+        poll(t)
 
 
 def _wait_for(port: BusPort, ready: Callable[[], bool], timeout_s: float, what: str) -> None:
@@ -123,8 +129,9 @@ def run_master(port: BusPort, followers: Sequence[int], n_steps: int, dt_s: floa
                 names = ", ".join(f"0x{n:02X}" for n in missing())
                 raise LockstepTimeout(f"{exc} (missing from node {names})") from None
             acked.pop(k - 1, None)
-        port.drain()
         t = k * dt_s
+        _poll_faults(port, t)
+        port.drain()
         out = port.node.step(k)
         if out:
             port.send(out, t)
@@ -153,6 +160,7 @@ def run_follower(port: BusPort, node_id: int, n_steps: int, dt_s: float,
             what = f"ack of step {k} from node 0x{trigger_node:02X}"
         _wait_for(port, ready, timeout_s, what)
         t = k * dt_s
+        _poll_faults(port, t)
         out = port.node.step(k)
         if out:
             port.send(out, t)

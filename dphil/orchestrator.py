@@ -229,14 +229,17 @@ def run_processes(sc: Any, opts: Any, out: Path | None, progress: Any, seed: int
     traces: dict[str, Any] = {}
     tx: list[tuple[int, str, float]] = []
     nodes: dict[str, Any] = {}
+    injected: dict[str, Any] = {}
     for role in ROLES:
         data, role_tx = load_trace(work / f"{role}.npz")
         traces.update({f"{role}.{k}": v for k, v in data.items()})
         if role_tx is not None:
             tx = role_tx
         nodes[role] = json.loads((work / f"{role}.json").read_text())
+        if "faults" in nodes[role]:
+            injected[role] = nodes[role].pop("faults")
     frames = {r: nodes[r]["port"]["sent"] for r in ROLES}
     events = sorted((int(k), r, str(t)) for r in ROLES for k, t in nodes[r].pop("events", []))
     res = RunResult(sc, opts.trigger, sc.run.seed, n, wall, traces, tx, frames, opts.period_s,
                     events)
-    return HilResult(res, monitor.meter.report().data, info, nodes, monitor.meter)
+    return HilResult(res, monitor.meter.report().data, info, nodes, monitor.meter, injected)

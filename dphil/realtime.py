@@ -39,6 +39,9 @@ def run_realtime(port: BusPort, n_steps: int, dt_s: float, t0_monotonic: float,
             if left <= 0.0:
                 break
             port.wait(min(left, 0.002))
+        poll = getattr(port.bus, "poll", None)
+        if poll is not None:  # a fault wrapper releases delayed frames that are due
+            poll()
         port.drain()
         out = port.node.step(k)
         if out:

@@ -99,6 +99,13 @@ def run_role(role: str, args: argparse.Namespace, arm_needed: bool = False) -> i
         print(f"dphil {role}: cannot open bus ({args.interface or 'from config'}, "
               f"{args.channel or 'from config'}): {exc}", file=sys.stderr)
         return EXIT_ERROR
+    if sc.faults.active:  # the scenario's faults act on what this node sends (and a cut)
+        from dphil.faults import wrap_bus
+
+        t_start = time.monotonic()
+        clock = None if args.mode == "lockstep" else (lambda: time.monotonic() - t_start)
+        bus = wrap_bus(bus, role, sc.faults.specs, sc.faults.seed_for(sc.run.seed), clock,
+                       codec=codec)
     # always say which bus was opened: python-can may have taken it from the environment
     print(f"dphil {role}: opened {info.describe()}", file=sys.stderr, flush=True)
     gate = None
@@ -161,9 +168,14 @@ def run_role(role: str, args: argparse.Namespace, arm_needed: bool = False) -> i
             port.outgoing = None
             port.send(zero, time.time() if args.mode == "realtime" else n * dt)
             say(f"commanded zero pitch on {len(zero)} channels")
+        release = getattr(bus, "release_all", None)
+        if release is not None:
+            release()
         bus.shutdown()
     report: dict[str, Any] = {"role": role, "bus": info.describe(), **port.report(),
                               "events": [[k, text] for k, text in node.events]}
+    if hasattr(bus, "report"):
+        report["faults"] = bus.report()
     if gate is not None:
         report["safety"] = gate.report()
     if args.mode == "realtime":

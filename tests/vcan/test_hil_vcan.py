@@ -118,3 +118,18 @@ def test_killed_node_stops_the_run(artefact_dir: Path) -> None:
     th.join(5)
     time.sleep(1.0)
     assert _pids_of(f"{workdir}/") == []  # no orphan node process left
+
+
+def test_faults_same_in_processes_as_in_one_process(artefact_dir: Path) -> None:
+    specs = '["drop:p1:0.3", "corrupt:fb2:0.05", "duplicate:pos:0.01"]'
+    sc = load_scenario("paper", ["run.duration_s=3.0", f"faults.specs={specs}"])
+    multi = run_hil(sc, opts(processes=True), artefact_dir / "multi")
+    single = run_hil(sc, HilOptions(), artefact_dir / "single")  # python-can virtual
+    fm, fs = multi.summary()["faults"], single.summary()["faults"]
+    assert fm["injected_totals"] == fs["injected_totals"]
+    assert fm["injected_totals"]["dropped"] > 0
+    assert fm["unbalanced"] == [] and fs["unbalanced"] == []
+    assert fm["detected"] == fs["detected"]
+    a = frames_from_log(artefact_dir / "multi" / "bus.log", COMMAND_IDS)
+    b = frames_from_log(artefact_dir / "single" / "bus.log", COMMAND_IDS)
+    assert [(round(t, 6), i, d) for t, i, d in a] == [(round(t, 6), i, d) for t, i, d in b]
