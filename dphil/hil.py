@@ -15,11 +15,12 @@ import time
 import uuid
 from dataclasses import dataclass, field
 from pathlib import Path
+from types import SimpleNamespace
 from typing import Any, Literal
 
 import can
 
-from dphil.bus import BusInfo, BusPort, id_filters, open_bus
+from dphil.bus import BusInfo, BusPort, PortStats, id_filters, open_bus
 from dphil.busload import BusLoadMeter, Names
 from dphil.codec import Codec
 from dphil.faults import FaultyBus, wrap_bus
@@ -229,9 +230,11 @@ class _MonitorPort(BusPort):
     def __init__(self, bus: can.BusABC, monitor: Monitor) -> None:
         self.bus = bus
         self.monitor = monitor
+        self.node = SimpleNamespace(name="monitor")  # type: ignore[assignment]
         self.accept = None
         self.received = 0
         self.sent_ids = []
+        self.stats = PortStats()
 
     def dispatch(self, frame: can.Message) -> None:
         self.received += 1
@@ -253,6 +256,14 @@ def _open(opts: HilOptions, channel: str, filters: list[dict[str, Any]] | None
 def run_hil(sc: Scenario, opts: HilOptions, out: Path | None = None,
             progress: Any = None, seed: int | None = None) -> HilResult:
     """Run scenario ``sc`` over a bus; writes ``out/bus.log`` when ``out`` is given."""
+    from dphil.safety import reaches_hardware
+
+    if reaches_hardware(opts.interface, opts.resolved_channel()):
+        raise ValueError(
+            f"dphil hil simulates every node and would transmit commands, feedback and position "
+            f"on {opts.interface} {opts.channel}, a bus that can reach real thrusters; use it on "
+            f"virtual or vcan*, and attach single roles to real buses with `dphil controller "
+            f"--arm`, `dphil ecu`, `dphil plant`")
     if opts.processes:
         from dphil.orchestrator import run_processes
 

@@ -1,16 +1,24 @@
 """What stands between dphil's controller and real thrusters: arming, limits, zero on exit.
 
 On a bus that can reach hardware, nothing is transmitted until the user arms the controller;
-every command passes pitch-magnitude and pitch-rate limits; on exit the pitch channels are
-commanded to zero.  The python-can ``virtual`` interface and SocketCAN ``vcan*`` interfaces
-cannot reach hardware and need no arming.
+every command passes pitch-magnitude and pitch-rate limits (a non-finite value is replaced by
+zero); a rate-limited channel is ramped with intermediate commands, so that the thruster never
+sees a larger step than the limit allows, however long the self-triggered hold; on exit the pitch
+channels are commanded to zero.  The python-can ``virtual`` interface and SocketCAN ``vcan*``
+interfaces cannot reach hardware and need no arming (a vcan bridged to a real bus with cangw
+would; don't).
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 from dphil.messages import CHANNELS, Command, Message
+from dphil.nodes.base import Node
+
+#: how often a rate-limited channel gets an intermediate command while ramping
+RAMP_PERIOD_S = 0.1
 
 
 @dataclass(frozen=True)
@@ -35,39 +43,70 @@ def reaches_hardware(interface: str, channel: str | None) -> bool:
 
 
 class CommandGate:
-    """Applies the limits to outgoing commands and counts what it changed or held back."""
+    """Applies the limits to outgoing commands and counts what it changed or held back.
+
+    Pitch starts from zero: the first command of a channel is rate-limited against 0 at the
+    time of the first send.  While a channel is short of its target because of the rate limit,
+    :meth:`ramp` gives the next intermediate command.
+    """
 
     def __init__(self, limits: SafetyLimits, armed: bool) -> None:
         self.limits = limits
         self.armed = armed
         self.last: dict[str, tuple[float, float]] = {}  # channel -> (t, value sent)
+        self.target: dict[str, float] = {}  # channel -> value the controller asked for
+        self.t0: float | None = None
         self.clipped = 0
         self.rate_limited = 0
+        self.non_finite = 0
         self.held_back = 0
+        self.ramp_commands = 0
+
+    def _limit(self, t_s: float, channel: str, value: float) -> float:
+        lim = self.limits
+        if not math.isfinite(value):
+            self.non_finite += 1
+            value = 0.0
+        v = max(-lim.max_pitch, min(lim.max_pitch, value))
+        if v != value:
+            self.clipped += 1
+        self.target[channel] = v
+        if lim.max_pitch_rate_per_s > 0.0:
+            t_prev, v_prev = self.last.get(channel, (self.t0 if self.t0 is not None else t_s,
+                                                     0.0))
+            step = lim.max_pitch_rate_per_s * max(0.0, t_s - t_prev)
+            limited = v_prev + max(-step, min(step, v - v_prev))
+            if limited != v:
+                self.rate_limited += 1
+            v = limited
+        self.last[channel] = (t_s, v)
+        return v
 
     def filter(self, t_s: float, messages: list[Message]) -> list[Message]:
         """The messages that may go out at ``t_s``, pitch commands limited."""
+        if self.t0 is None:
+            self.t0 = t_s
         if not self.armed:
             n = sum(isinstance(m, Command) for m in messages)
             self.held_back += n
             return [m for m in messages if not isinstance(m, Command)]
         out: list[Message] = []
-        lim = self.limits
         for m in messages:
             if isinstance(m, Command) and m.channel.startswith("p"):
-                v = max(-lim.max_pitch, min(lim.max_pitch, m.value))
-                if v != m.value:
-                    self.clipped += 1
-                prev = self.last.get(m.channel)
-                if lim.max_pitch_rate_per_s > 0.0 and prev is not None:
-                    step = lim.max_pitch_rate_per_s * (t_s - prev[0])
-                    limited = prev[1] + max(-step, min(step, v - prev[1]))
-                    if limited != v:
-                        self.rate_limited += 1
-                    v = limited
-                self.last[m.channel] = (t_s, v)
-                m = Command(m.channel, v)
+                m = Command(m.channel, self._limit(t_s, m.channel, m.value))
             out.append(m)
+        return out
+
+    def ramp(self, t_s: float) -> list[Command]:
+        """Intermediate commands for channels still short of their target (rate limit)."""
+        if not self.armed or self.limits.max_pitch_rate_per_s <= 0.0:
+            return []
+        out = []
+        for ch, target in self.target.items():
+            t_prev, v_prev = self.last[ch]
+            if v_prev != target and t_s - t_prev >= RAMP_PERIOD_S - 1e-9:
+                out.append(Command(ch, target))  # filter() limits it to the next step
+        self.ramp_commands += len(out)
         return out
 
     def zero(self) -> list[Command]:
@@ -77,4 +116,30 @@ class CommandGate:
     def report(self) -> dict[str, int | bool]:
         """Counts for the summary."""
         return {"armed": self.armed, "clipped": self.clipped, "rate_limited": self.rate_limited,
-                "held_back": self.held_back}
+                "non_finite": self.non_finite, "held_back": self.held_back,
+                "ramp_commands": self.ramp_commands}
+
+
+class GatedController:
+    """The controller node with the gate's ramp commands added to its output each step (a
+    wrapper, not a Node subclass, so that trace, tx and events stay the inner node's)."""
+
+    def __init__(self, inner: Node, gate: CommandGate, dt_s: float,
+                 clock: object = None) -> None:
+        self.inner = inner
+        self.gate = gate
+        self.dt = dt_s
+        self.clock = clock  # callable giving the time the port stamps frames with, or None
+        self.name = inner.name
+
+    def __getattr__(self, name: str) -> object:  # trace, tx, events, start, ... of the inner
+        return getattr(self.inner, name)
+
+    def handle(self, msg: Message) -> None:
+        self.inner.handle(msg)
+
+    def step(self, k: int) -> list[Message]:
+        out = self.inner.step(k)
+        t = self.clock() if callable(self.clock) else k * self.dt
+        sent = {m.channel for m in out if isinstance(m, Command)}
+        return out + [c for c in self.gate.ramp(t) if c.channel not in sent]

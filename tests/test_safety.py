@@ -1,13 +1,17 @@
 """Arming, limits and zero-on-exit of the controller role against a bus that reaches hardware."""
 
 
+import itertools
+import threading
+import time
+
 import can
 import pytest
 
 import dphil.safety
 from dphil.cli.main import build_parser
 from dphil.codec import Codec
-from dphil.messages import Command, Heartbeat
+from dphil.messages import Command, Heartbeat, PositionMeasurement
 from dphil.safety import CommandGate, SafetyLimits, reaches_hardware
 
 
@@ -18,29 +22,70 @@ def test_reaches_hardware():
     assert reaches_hardware("pcan", "PCAN_USBBUS1")
 
 
-def test_gate_holds_back_until_armed_and_limits():
-    gate = CommandGate(SafetyLimits(max_pitch=0.5, max_pitch_rate_per_s=0.1), armed=False)
+def test_gate_holds_back_until_armed():
+    gate = CommandGate(SafetyLimits(), armed=False)
     hb = Heartbeat(1, 5)
     assert gate.filter(0.0, [Command("p1", 0.9), hb]) == [hb]
     assert gate.held_back == 1
-    gate.armed = True
-    assert gate.filter(0.0, [Command("p1", 0.9)]) == [Command("p1", 0.5)]  # magnitude
-    out = gate.filter(2.0, [Command("p1", -0.5)])
-    assert out[0].value == pytest.approx(0.3)  # 0.5 - 0.1/s * 2 s
-    assert gate.filter(3.0, [Command("beta6", 170.0)]) == [Command("beta6", 170.0)]
+
+
+def test_gate_clips_magnitude_and_replaces_non_finite_by_zero():
+    gate = CommandGate(SafetyLimits(max_pitch=0.5), armed=True)
+    assert gate.filter(0.0, [Command("p1", 0.9)]) == [Command("p1", 0.5)]
+    assert gate.filter(0.1, [Command("p2", float("nan"))]) == [Command("p2", 0.0)]
+    assert gate.filter(0.2, [Command("beta6", 170.0)]) == [Command("beta6", 170.0)]
+    assert gate.report()["clipped"] == 1 and gate.report()["non_finite"] == 1
     assert {c.channel for c in gate.zero()} == {"p1", "p2", "p3", "p4", "p5", "p6"}
-    assert gate.report()["clipped"] == 1 and gate.report()["rate_limited"] == 1
     with pytest.raises(ValueError):
         SafetyLimits(max_pitch=1.5)
 
 
-def run_controller(argv, monkeypatch, channel):
+def test_rate_limit_starts_from_zero_and_ramps_to_the_target():
+    gate = CommandGate(SafetyLimits(max_pitch=0.5, max_pitch_rate_per_s=0.1), armed=True)
+    assert gate.filter(0.0, [Command("p1", 0.9)]) == [Command("p1", 0.0)]  # no jump at start
+    sent = [(0.0, 0.0)]
+    for k in range(1, 700):
+        t = k * 0.01
+        for c in gate.filter(t, gate.ramp(t)):
+            sent.append((t, c.value))
+    assert sent[-1][1] == pytest.approx(0.5)  # reached the (clipped) target...
+    assert sent[-1][0] == pytest.approx(5.0, abs=0.11)  # ...at 0.1 per second
+    for (t0, v0), (t1, v1) in itertools.pairwise(sent):
+        assert abs(v1 - v0) <= 0.1 * (t1 - t0) + 1e-9  # no step larger than the limit
+    assert gate.ramp(8.0) == []  # nothing left to ramp
+
+
+def test_hil_refuses_a_bus_that_reaches_thrusters(tmp_path, capsys):
+    from dphil.cli.main import main
+
+    assert main(["hil", "--interface", "socketcan", "--channel", "can0", "--out",
+                 str(tmp_path)]) == 2
+    assert "can reach real thrusters" in capsys.readouterr().err
+
+
+def run_controller(argv, monkeypatch, channel, duration="0.3"):
     """Run `dphil controller` on a virtual bus that pretends to reach hardware."""
     monkeypatch.setattr(dphil.safety, "reaches_hardware", lambda i, c: True)
     listener = can.Bus(interface="virtual", channel=channel, preserve_timestamps=True)
+    plant = can.Bus(interface="virtual", channel=channel)
+    stop = threading.Event()
+
+    def measurements() -> None:  # a stand-in plant: the ship at rest at the start point
+        enc = Codec.from_dbc()
+        while not stop.is_set():
+            plant.send(enc.encode(PositionMeasurement(0.0, 0.0, 156.0)))
+            time.sleep(0.01)
+
+    th = threading.Thread(target=measurements, daemon=True)
+    th.start()
     args = build_parser().parse_args(["controller", "--interface", "virtual", "--channel",
-                                      channel, "--duration", "0.3", *argv])
-    rc = args.func(args)
+                                      channel, "--duration", duration, *argv])
+    try:
+        rc = args.func(args)
+    finally:
+        stop.set()
+        th.join(2)
+        plant.shutdown()
     codec = Codec.from_dbc()
     msgs = []
     while (f := listener.recv(timeout=0.0)) is not None:
@@ -65,12 +110,14 @@ def test_armed_checks_ecus_alive_first(monkeypatch, capsys):
 
 
 def test_armed_limits_and_zero_on_exit(monkeypatch, capsys):
-    rc, cmds = run_controller(["--arm", "--no-alive-check", "--max-pitch", "0.2"], monkeypatch,
-                              "t-armed")
+    rc, cmds = run_controller(["--arm", "--no-alive-check", "--max-pitch", "0.2",
+                               "--max-pitch-rate", "0.5"], monkeypatch, "t-armed", "0.8")
     assert rc == 0
     pitch = [c for c in cmds if c.channel.startswith("p")]
     assert pitch and all(abs(c.value) <= 0.2 + 1e-4 for c in pitch)
-    assert [c.value for c in pitch[-6:]] == [0.0] * 6  # zero pitch on exit
+    p1 = [c.value for c in pitch if c.channel == "p1"]
+    assert len(p1) > 3  # the rate limit ramps with intermediate commands
+    assert [c.value for c in pitch[-18:]] == [0.0] * 18  # zero pitch on exit, three times
     assert "ARMED" in capsys.readouterr().err
 
 

@@ -18,7 +18,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "hil",
         help="run controller, thruster ECUs and plant as nodes on a CAN bus (default: virtual)",
-        description="Hardware-in-the-loop run: the controller sends pitch-ratio and bearing "
+        description="Hardware-in-the-loop run, every node simulated (on the virtual bus or "
+                    "a vcan* interface; attach single roles to real buses with dphil "
+                    "controller/ecu/plant): the controller sends pitch-ratio and bearing "
                     "frames only at its self-triggered instants, the simulated thruster ECUs "
                     "apply the hysteresis and report thrust, the plant integrates the ship and "
                     "sends position and heading. Writes DIR/summary.json (simulate schema plus "
@@ -28,7 +30,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--interface", default="virtual", choices=["virtual", "socketcan"],
                    help="python-can interface (default: virtual, all nodes in this process)")
     p.add_argument("--channel", default=None,
-                   help="bus channel (default: a private virtual channel, or vcan0)")
+                   help="bus channel (default: a private virtual channel, or vcan0); only "
+                        "virtual and vcan* buses: every node here is simulated")
     p.add_argument("--bitrate", type=int, default=250_000,
                    help="nominal bitrate for bus-load figures, bit/s (default 250000)")
     p.add_argument("--stuffing", default="exact", choices=["exact", "worst", "none"],
@@ -72,6 +75,14 @@ def run(args: argparse.Namespace) -> int:
         if args.fault_seed is not None:
             faults = replace(faults, seed=args.fault_seed)
         sc = replace(sc, faults=faults)
+    from dphil.safety import reaches_hardware
+
+    if reaches_hardware(args.interface, args.channel or "vcan0"):
+        print(f"dphil hil: {args.channel} can reach real thrusters and every node of dphil hil "
+              "is simulated; use virtual or a vcan* interface, and attach single roles to a "
+              "real bus with `dphil controller --arm` / `dphil ecu` / `dphil plant`",
+              file=sys.stderr)
+        return 2
     if args.processes and args.interface == "virtual":
         print("dphil hil: --processes needs a bus that crosses processes "
               "(--interface socketcan); python-can's virtual bus works within one process",

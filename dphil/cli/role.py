@@ -73,7 +73,7 @@ def run_role(role: str, args: argparse.Namespace, arm_needed: bool = False) -> i
     from dphil.lockstep import TRIGGER_OF_ROLE, LockstepTimeout, run_follower, run_master
     from dphil.realtime import lateness_stats, run_realtime
     from dphil.roles import ROLES, accepted_ids, make_node, node_id
-    from dphil.safety import CommandGate, SafetyLimits, reaches_hardware
+    from dphil.safety import CommandGate, GatedController, SafetyLimits, reaches_hardware
 
     def say(text: str) -> None:
         if not args.quiet:
@@ -122,6 +122,9 @@ def run_role(role: str, args: argparse.Namespace, arm_needed: bool = False) -> i
             say(f"ARMED on {info.describe()}: pitch limited to +-{limits.max_pitch:g}"
                 + (f", rate {limits.max_pitch_rate_per_s:g}/s" if limits.max_pitch_rate_per_s
                    else ""))
+    if gate is not None and gate.armed and reaches_hardware(info.interface, info.channel):
+        clock = time.time if args.mode == "realtime" else None  # what frames are stamped with
+        node = GatedController(node, gate, sc.run.dt_s, clock)  # type: ignore[assignment]
     port = BusPort(node, bus, codec, accept, outgoing=gate.filter if gate else None)
     n, dt = sc.run.n_steps, sc.run.dt_s
     node.start(n)  # type: ignore[attr-defined]
@@ -161,12 +164,17 @@ def run_role(role: str, args: argparse.Namespace, arm_needed: bool = False) -> i
     except (LockstepTimeout, RuntimeError) as exc:
         print(f"dphil {role}: {exc}", file=sys.stderr)
         rc = EXIT_ERROR
+    except Exception as exc:  # a bus gone away, a value the wire cannot carry: say, and report
+        print(f"dphil {role}: {type(exc).__name__}: {exc}", file=sys.stderr)
+        rc = EXIT_ERROR
     finally:
         if gate is not None and gate.armed and started and \
                 reaches_hardware(info.interface, info.channel):
             zero = gate.zero()
             port.outgoing = None
-            port.send(zero, time.time() if args.mode == "realtime" else n * dt)
+            for _ in range(3):  # repeated (fresh counters): one lost frame must not leave pitch
+                port.send(zero, time.time() if args.mode == "realtime" else n * dt)
+                time.sleep(0.02)
             say(f"commanded zero pitch on {len(zero)} channels")
         release = getattr(bus, "release_all", None)
         if release is not None:
