@@ -22,7 +22,7 @@ class ControllerParams:
     """Design parameters of eq. (16)-(21), (33) in SI units."""
 
     k_eta: tuple[float, float, float] = (0.05, 0.05, 0.05)  # k_eta of eq. (16), 1/s
-    chi1: tuple[float, float, float] = (0.01, 0.01, 0.01)  # chi_1 of eq. (17), s
+    chi1: tuple[float, float, float] = (2.0, 2.0, 2.0)  # chi_1 of eq. (17), s (paper: 0.01)
     k_v: tuple[float, float, float] = (0.2, 0.2, 0.2)  # k_v of eq. (21), 1/s (times M)
     k_c_per_s2: tuple[float, float, float] = (0.0, 0.0, 0.0)  # R^T eta_e term of (21), /M, 1/s^2
     gamma: tuple[float, ...] = (0.8, 0.8, 0.2, 0.2, 0.3, 0.3, 0.2)  # Gamma_i of eq. (33)

@@ -71,10 +71,11 @@ class ProcessGroup:
     def start(self, role: str, argv: list[str], env: dict[str, str] | None = None) -> NodeProcess:
         """Start ``argv`` for ``role``; stdout is a pipe (READY line), stderr a file."""
         err = self.workdir / f"{role}.stderr"
-        proc = subprocess.Popen(
-            argv, stdout=subprocess.PIPE, stderr=open(err, "w"), text=True,  # noqa: SIM115
-            env=env, preexec_fn=_die_with_parent,
-        )
+        with open(err, "w") as err_file:  # the child keeps its own descriptor
+            proc = subprocess.Popen(
+                argv, stdout=subprocess.PIPE, stderr=err_file, text=True, env=env,
+                preexec_fn=_die_with_parent,
+            )
         np_ = NodeProcess(role, proc, err)
         self.procs.append(np_)
         return np_

@@ -5,7 +5,9 @@ limits, thrust kappa * u_p, feedback on change or at least every ``feedback_peri
 Watchdog: if neither a heartbeat nor a command of the controller arrives within
 ``controller_timeout_s``, the ECU goes to failsafe: it holds the last pitch for
 ``failsafe_hold_s``, then ramps the pitch ratio to zero at ``failsafe_ramp_per_s``, and reports
-FAILSAFE in its status; it leaves failsafe as soon as the controller is heard again.
+FAILSAFE in its status; the ramp drives the actual pitch (the servo) to neutral, so thrust goes
+to zero whatever the hysteresis' memory; it leaves failsafe as soon as the controller is heard
+again.
 """
 
 from __future__ import annotations
@@ -90,10 +92,18 @@ class ThrusterEcu(Node):
                 self.event(k, f"controller lost ({age_s:.2f} s silent): failsafe, holding "
                               f"pitch {self.p_target:+.3f}")
             return
-        if (k - self.failsafe_since) * self.dt >= wd.failsafe_hold_s and self.p_target != 0.0:
+        if (k - self.failsafe_since) * self.dt >= wd.failsafe_hold_s and (
+                self.p_target != 0.0 or self.u != 0.0):
+            # the failsafe drives the pitch servo itself to neutral: the actual pitch p_h (and
+            # so the thrust) ramps to zero, not just the command, which the backlash-like
+            # hysteresis of eq. (5) would leave with a residual u_p
             step = wd.failsafe_ramp_per_s * self.dt
             self.p_target = math.copysign(max(0.0, abs(self.p_target) - step), self.p_target)
-            if self.p_target == 0.0:
+            p_h = signed_sqrt(self.u)
+            p_h = math.copysign(max(0.0, abs(p_h) - step), p_h)
+            self.u = abs(p_h) * p_h
+            if self.p_target == 0.0 and self.u == 0.0:
+                self.p_cmd = self.v = 0.0  # servo at neutral, hysteresis state reset with it
                 self.event(k, "failsafe: pitch ramped to zero")
 
     @property

@@ -37,7 +37,7 @@ def test_alpha1_speed_limit():
 
 
 def test_dsc_filter_tracks_alpha1_and_beta1_starts_at_alpha1():
-    law, eta0 = make()
+    law, eta0 = make(chi1=(0.01, 0.01, 0.01))
     assert np.allclose(law.beta1, law.alpha1(eta0, None))  # beta_1(0) = alpha_1(0)
     eta = np.array([5.0, 5.0, math.radians(150)])
     rt = rotation(eta[2]).T
@@ -47,7 +47,7 @@ def test_dsc_filter_tracks_alpha1_and_beta1_starts_at_alpha1():
 
 
 def test_alpha2_and_omega_at_zero_velocity_error():
-    law, _ = make()
+    law, _ = make(chi1=(0.01, 0.01, 0.01))
     eta = np.array([5.0, 5.0, math.radians(150)])
     rt = rotation(eta[2]).T
     for _ in range(50):

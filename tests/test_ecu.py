@@ -72,8 +72,10 @@ def test_failsafe_hold_then_ramp_to_zero_then_recover():
     wd = WatchdogParams(controller_timeout_s=0.5, failsafe_hold_s=1.0, failsafe_ramp_per_s=0.5)
     ecu = ThrusterEcu(3, PARAMS, ProtocolParams(), 0.01, wd)
     ecu.handle(Command("p3", 0.6))
+    ecu.step(0)
+    assert ecu.thrust_n > 10e3  # the thruster pushes
     statuses = {}
-    for k in range(400):
+    for k in range(1, 500):
         if k < 20:
             ecu.handle(Heartbeat(0x01, 5))  # controller alive for the first 0.2 s
         fb = feedback(ecu.step(k))
@@ -85,10 +87,11 @@ def test_failsafe_hold_then_ramp_to_zero_then_recover():
     # hold for 1 s, then 0.6 at 0.5/s takes 1.2 s: zero by ~3 s after the silence began
     assert ecu.p_target == 0.0
     assert ecu.p_cmd == 0.0
+    assert ecu.thrust_n == 0.0  # the thruster itself, not only the command
     texts = [t for _, t in ecu.events]
     assert texts[0].startswith("controller lost") and "ramped to zero" in texts[1]
     ecu.handle(Heartbeat(0x01, 5))
-    fb = feedback(ecu.step(400))
+    fb = feedback(ecu.step(500))
     assert ecu.failsafe_since is None and not fb[0].status & ThrusterStatus.FAILSAFE
     assert "failsafe left" in ecu.events[-1][1]
 

@@ -43,6 +43,8 @@ class PlantNode(Node):
         self._fb_heard = [False] * 6
         self._fb_last_k = [0] * 6
         self.silent = [False] * 6
+        self.position_range_m = 1310.0  # what Pos_measurement carries (dbc/dphil.dbc: +-1310.72)
+        self._out_of_range = False
         self._hb_every = max(1, round(sc.protocol.heartbeat_period_s / self.dt))
 
     def start(self, n_steps: int) -> None:
@@ -106,6 +108,13 @@ class PlantNode(Node):
             tr["nu"][k] = self.ship.nu
         out: list[Message] = []
         if k % self._meas_every == 0:
+            lim = self.position_range_m
+            if abs(x) > lim or abs(y) > lim:  # the position reference saturates, as a real one
+                if not self._out_of_range:
+                    self.event(k, f"position ({x:.1f}, {y:.1f}) m beyond the +-{lim:g} m "
+                                  "measurement range: saturated")
+                self._out_of_range = True
+                x, y = max(-lim, min(lim, x)), max(-lim, min(lim, y))
             out.append(PositionMeasurement(x, y, math.degrees(psi) % 360.0))
         if k % self._hb_every == 0:
             out.append(Heartbeat(int(NodeId.PLANT), int(NmtState.OPERATIONAL)))
