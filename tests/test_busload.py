@@ -279,7 +279,5 @@ def test_read_candump_speed_smoke(tmp_path: Path) -> None:
         )
     )
     meter = BusLoadMeter()
-    t0 = time.perf_counter()
-    assert read_candump(log, meter) == 20_000
+    assert read_candump(log, meter) == 20_000  # speed: bench/bench_busload.py
     meter.report()
-    assert time.perf_counter() - t0 < 5.0  # ~0.2 s here; the real figure is bench/

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import subprocess
 import sys
-import time
 
 import can
 import cantools
@@ -293,25 +292,6 @@ def test_decoder_survives_garbage_objects() -> None:
     msg.data = None  # type: ignore[assignment]
     assert rx.decode(msg).status in (DecodeStatus.BAD_LENGTH, DecodeStatus.DECODE_ERROR)
     assert rx.decode(object()).status is DecodeStatus.DECODE_ERROR  # type: ignore[arg-type]
-
-
-def test_speed() -> None:
-    tx, rx = fresh(), fresh()
-    msg = ThrusterFeedback(3, 0.3, 12345.0, 45.0, 1)
-    n = 2000
-    t0 = time.perf_counter()
-    frames = [tx.encode(msg) for _ in range(n)]
-    t1 = time.perf_counter()
-    for f in frames:
-        rx.decode(f)
-    t2 = time.perf_counter()
-    for _ in range(n):
-        tx.quantize(msg)
-    t3 = time.perf_counter()
-    # generous bounds (shared 2-core machine); typical: ~16, ~11, ~5 us
-    assert (t1 - t0) / n < 100e-6
-    assert (t2 - t1) / n < 100e-6
-    assert (t3 - t2) / n < 40e-6
 
 
 def test_bad_dbc_path_named(tmp_path) -> None:

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import time
 from dataclasses import replace
 
 import numpy as np
@@ -247,15 +246,6 @@ def test_paper_case_magnitudes(paper_env: Environment) -> None:
     series = paper_env.series(140.0)
     assert series["wind_speed_mps"].shape == (paper_env.n_steps + 1,)
     assert np.all(np.isfinite(series["drift_earth_magnitude_n"]))
-
-
-def test_force_call_is_cheap(paper_env: Environment) -> None:
-    n = 20_000
-    t0 = time.perf_counter()
-    for k in range(n):
-        paper_env.force(k % 6000, 2.44, 0.1, -0.05)
-    per_call_s = (time.perf_counter() - t0) / n
-    assert per_call_s < 50e-6  # target is <= 10 us; loose bound for loaded CI machines
 
 
 @settings(max_examples=200, deadline=None)

@@ -60,12 +60,11 @@ def test_bus_load_measured_on_the_bus(lockstep):
 def test_realtime_reports_lateness(tmp_path):
     sc = load_scenario("paper", ["run.duration_s=1.0"])
     hil = run_hil(sc, HilOptions(mode="realtime"), tmp_path)
-    assert 0.9 < hil.run.wall_s < 5.0  # it ran on the wall clock
+    assert hil.run.wall_s > 0.9  # it ran on the wall clock (1 s), not as fast as possible
     for role, node in hil.nodes.items():
         lat = node["lateness"]
         assert lat["steps"] == 100, role
-        assert lat["p50_ms"] <= lat["p99_ms"] <= lat["max_ms"]
-        assert lat["p50_ms"] < 50.0
+        assert 0.0 <= lat["p50_ms"] <= lat["p99_ms"] <= lat["max_ms"]  # figures: bench/
     assert hil.summary()["busload"]["total"]["frames"] > 100
 
 
