@@ -122,9 +122,19 @@ def scenario_path(name_or_path: str) -> Path:
     return cand
 
 
-def load_scenario(name_or_path: str = "paper", overrides: list[str] | None = None) -> Scenario:
-    """Load a scenario file, apply ``KEY=VALUE`` overrides, validate into a :class:`Scenario`."""
-    path = scenario_path(name_or_path)
+def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
+    """Tables merge key by key; any other value (arrays included) replaces the base's."""
+    out = dict(base)
+    for key, value in over.items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict):
+            out[key] = _merge(out[key], value)
+        else:
+            out[key] = value
+    return out
+
+
+def _read(path: Path, seen: tuple[Path, ...] = ()) -> dict[str, Any]:
+    """A scenario file as a dict, with ``extends = "paper"`` (or a path) resolved."""
     data: dict[str, Any]
     if path.suffix == ".json":  # a resolved scenario written by save_scenario
         try:
@@ -136,6 +146,27 @@ def load_scenario(name_or_path: str = "paper", overrides: list[str] | None = Non
             data = tomllib.loads(path.read_text())
         except tomllib.TOMLDecodeError as exc:
             raise ConfigError(f"{path}: {exc}") from None
+    parent = data.pop("extends", None)
+    if parent is None:
+        return data
+    if not isinstance(parent, str):
+        raise ConfigError(f"{path}: extends: expected a scenario name or file, got {parent!r}")
+    base_path = scenario_path(str(path.parent / parent) if parent.endswith(".toml") else parent)
+    if base_path.resolve() in seen:
+        raise ConfigError(f"{path}: extends: {parent!r} extends itself")
+    base = _read(base_path, (*seen, path.resolve()))
+    base.pop("name", None)  # a child is named after its own file unless it says otherwise
+    return _merge(base, data)
+
+
+def load_scenario(name_or_path: str = "paper", overrides: list[str] | None = None) -> Scenario:
+    """Load a scenario file, apply ``KEY=VALUE`` overrides, validate into a :class:`Scenario`.
+
+    A file may start from another with ``extends = "paper"``: its tables are merged into the
+    base's key by key, other values (arrays of thrusters included) replace the base's.
+    """
+    path = scenario_path(name_or_path)
+    data = _read(path, (path.resolve(),))
     for text in overrides or []:
         keys, value = parse_override(text)
         apply_override(data, keys, value)

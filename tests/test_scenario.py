@@ -46,3 +46,18 @@ def test_bad_value_is_named():
         load_scenario("paper", ['thrusters=[{name="a", kind="main", x_m=0, y_m=0, kappa_n="x"}]'])
     with pytest.raises(ConfigError, match="unknown scenario 'nope'"):
         load_scenario("nope")
+
+
+def test_extends_merges_tables_and_replaces_arrays(tmp_path):
+    p = tmp_path / "child.toml"
+    p.write_text('extends = "paper"\n[run]\nseed = 9\n[environment.wind]\nmean_speed_mps = 7.0\n')
+    sc = load_scenario(str(p))
+    paper = load_scenario("paper")
+    assert sc.run.seed == 9 and sc.run.eta_d == paper.run.eta_d  # merged key by key
+    assert sc.environment.wind.mean_speed_mps == 7.0
+    assert sc.environment.wind.direction_deg == paper.environment.wind.direction_deg
+    assert sc.thrusters == paper.thrusters and sc.name == "child"
+    loop = tmp_path / "loop.toml"
+    loop.write_text('extends = "loop.toml"\n')
+    with pytest.raises(ConfigError, match="extends itself"):
+        load_scenario(str(loop))
