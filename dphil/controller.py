@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dphil.plant import wrap_pi
+from dphil.plant import rotation, wrap_pi
 from dphil.thrusters import Allocation
 
 
@@ -67,8 +67,7 @@ class Backstepping:
     def alpha1(self, eta: np.ndarray, rt: np.ndarray | None) -> np.ndarray:
         """Virtual law (16): alpha_1 = R^T(psi) k_eta eta_e (optionally speed-limited)."""
         if rt is None:
-            c, s = math.cos(eta[2]), math.sin(eta[2])
-            rt = np.array([[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]])
+            rt = rotation(float(eta[2])).T
         a1 = rt @ (self.k_eta * self.error(eta))  # eq. (16)
         vmax = self.p.max_speed_mps
         if vmax > 0.0:

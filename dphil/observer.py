@@ -14,6 +14,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from dphil.plant import wrap_pi
+
 
 @dataclass(frozen=True)
 class ObserverParams:
@@ -87,7 +89,7 @@ class NnObserver:
              dt_s: float) -> None:
         """Advance eq. (12) by one Euler step given measured eta, R(psi) and applied tau."""
         eta_tilde = eta - self.eta_hat
-        eta_tilde[2] = (eta_tilde[2] + math.pi) % (2.0 * math.pi) - math.pi
+        eta_tilde[2] = wrap_pi(float(eta_tilde[2]))
         eta_hat_dot = r @ self.nu_hat + self.c * eta_tilde  # eq. (12), first line
         nu_hat_dot = self.minv @ (-f_nn + tau + r.T @ (self.k2 @ eta_tilde))  # eq. (12), second
         self.eta_hat = self.eta_hat + dt_s * eta_hat_dot

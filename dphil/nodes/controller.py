@@ -28,7 +28,7 @@ from dphil.messages import (
 )
 from dphil.nodes.base import Node
 from dphil.observer import NnObserver
-from dphil.plant import wrap_pi
+from dphil.plant import rotation, wrap_pi
 from dphil.scenario import Scenario
 from dphil.thrusters import Allocation, azimuth_polar, column, signed_sqrt
 from dphil.triggers import TransmissionPolicy
@@ -167,8 +167,7 @@ class ControllerNode(Node):
         dt = self.dt
         obs = self.observer
         eta = self.eta if self._watch_measurement(k) else obs.eta_hat.copy()
-        c, s = math.cos(eta[2]), math.sin(eta[2])
-        r = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+        r = rotation(float(eta[2]))
         s_v = obs.nn.basis(obs.nu_hat)  # S_v(v-hat), eq. (11)
         f_nn = obs.nn_force(s_v)
         alpha2, v_e, omega = self.law.step(eta, r.T, obs.nu_hat, f_nn, dt)
