@@ -353,6 +353,8 @@ def _run_realtime_threads(ports: list[BusPort], mon_bus: can.BusABC, monitor: Mo
         stop.set()
         raise
     finally:
+        if any(th.is_alive() for th in threads) and not errors:
+            stop.set()  # interrupted: ask every node thread to stop before the buses go
         for th in threads:
             th.join(timeout=5.0)
         time.sleep(0.05)
