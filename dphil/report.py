@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from dphil.busload_report import _f, _html_table, _png
-from dphil.cli.compare import PAPER_TABLE2, PAPER_TABLE3, RUNS
+from dphil.cli.compare import PAPER_TABLE2, PAPER_TABLE3, RUNS, fmt_number
 
 #: Figure file stem prefix -> caption naming the paper's figure.
 CAPTIONS: dict[str, str] = {
@@ -51,15 +51,6 @@ def _figure(b64: str, caption: str) -> str:
     cap = html.escape(caption)
     return (f"<figure><img alt='{cap}' src='data:image/png;base64,{b64}'>"
             f"<figcaption>{cap}</figcaption></figure>")
-
-
-def _num(x: float | None) -> str:
-    """Compact number as in the paper's tables."""
-    if x is None:
-        return "-"
-    if abs(x) >= 1e4:
-        return f"{x:.4g}"
-    return f"{x:.4f}" if abs(x) < 10 else f"{x:.2f}"
 
 
 def _caption(stem: str) -> str:
@@ -116,7 +107,7 @@ def results_section(s: dict[str, Any]) -> str:
         ]),
         "<h3>Table 2: performance (paper: proposed algorithm)</h3>",
         _html_table(["index", "item", "paper", "this run"], [
-            [idx.upper(), item, _num(pv), _num(m[idx][item])]
+            [idx.upper(), item, fmt_number(pv), fmt_number(m[idx][item])]
             for idx in ("mae", "mai", "mtv") for item, pv in PAPER_TABLE2[idx].items()
         ]),
     ]
@@ -191,8 +182,8 @@ def compare_section(summaries: dict[str, dict[str, Any]]) -> str:
         m = s["metrics"]
         sk = m["station_keeping"]
         rows.append([r, s["total_transmissions"], f"{sk['rms_position_m']:.3f}",
-                     f"{sk['rms_heading_deg']:.3f}", *(_num(v) for v in m["mae"].values()),
-                     *(_num(v) for v in m["mtv"].values()), _num(s.get("period_s"))])
+                     f"{sk['rms_heading_deg']:.3f}", *(fmt_number(v) for v in m["mae"].values()),
+                     *(fmt_number(v) for v in m["mtv"].values()), fmt_number(s.get("period_s"))])
     return "\n".join([
         "<h2>Self-triggered against baselines</h2>",
         _html_table(["run", "frames", "RMS pos m", "RMS heading deg", "MAE x m", "MAE y m",

@@ -40,7 +40,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-def _fmt(x: float | None) -> str:
+def fmt_number(x: float | None) -> str:
+    """Compact number as in the paper's tables."""
     if x is None:
         return "-"
     if abs(x) >= 1e4:
@@ -62,8 +63,9 @@ def markdown(summaries: dict[str, dict[str, Any]]) -> str:
     lines += [head, "|" + "---|" * (3 + len(RUNS))]
     for idx in ("mae", "mai", "mtv"):
         for item, pv in PAPER_TABLE2[idx].items():
-            vals = [_fmt(summaries[r]["metrics"][idx][item]) for r in RUNS]
-            lines.append(f"| {idx.upper()} | {item} | {_fmt(pv)} | " + " | ".join(vals) + " |")
+            vals = [fmt_number(summaries[r]["metrics"][idx][item]) for r in RUNS]
+            row = " | ".join(vals)
+            lines.append(f"| {idx.upper()} | {item} | {fmt_number(pv)} | {row} |")
     lines.append("")
     lines.append("## Table 3: communication (TC, TTI_max s, TTI_min s)")
     lines.append("")
@@ -72,7 +74,7 @@ def markdown(summaries: dict[str, dict[str, Any]]) -> str:
         row = [f"{tc} / {tmax:.2f} / {tmin:.2f}"]
         for r in RUNS:
             c = next(c for c in summaries[r]["channels"] if c["name"] == ch)
-            row.append(f"{c['tc']} / {_fmt(c['tti_max_s'])} / {_fmt(c['tti_min_s'])}")
+            row.append(f"{c['tc']} / {fmt_number(c['tti_max_s'])} / {fmt_number(c['tti_min_s'])}")
         lines.append(f"| {ch} | " + " | ".join(row) + " |")
     tot = [str(summaries[r]["total_transmissions"]) for r in RUNS]
     paper_total = sum(v[0] for v in PAPER_TABLE3.values())
@@ -84,7 +86,7 @@ def markdown(summaries: dict[str, dict[str, Any]]) -> str:
     for r in RUNS:
         sk = summaries[r]["metrics"]["station_keeping"]
         lines.append(f"| {r} | {sk['rms_position_m']:.3f} | {sk['rms_heading_deg']:.3f} | "
-                     f"{_fmt(summaries[r].get('period_s'))} |")
+                     f"{fmt_number(summaries[r].get('period_s'))} |")
     ratio = summaries["periodic"]["total_transmissions"] / max(1, s0["total_transmissions"])
     lines += ["", f"Periodic (every step) sends {ratio:.0f}x as many command frames as the "
                   f"self-triggered scheme.", ""]
