@@ -30,7 +30,7 @@ from typing import Any, Literal, Protocol
 
 import can
 
-from dphil.messages import CHANNELS
+from dphil.messages import CHANNELS, ROLES
 
 FaultKind = Literal[
     "drop", "delay", "duplicate", "reorder", "corrupt", "cut", "errorframe", "enobufs"
@@ -43,9 +43,6 @@ COUNTERS: tuple[str, ...] = (
     "dropped", "delayed", "duplicated", "reordered", "corrupted", "cut_tx", "cut_rx",
     "error_frames", "enobufs",
 )
-#: roles of a HIL run, as in dphil.roles (not imported: dphil.roles imports the scenario,
-#: which will import this module for its ``[faults]`` table)
-ROLES: tuple[str, ...] = ("plant", "controller", "ecu1", "ecu2", "ecu3", "ecu4", "ecu5", "ecu6")
 #: released when due to within this (sim seconds), so that k*dt + d equals (k + d/dt)*dt
 TIME_EPS_S = 1e-9
 #: error frame put on the bus: CAN_ERR_PROT | CAN_ERR_BUSERROR, data[2] = CAN_ERR_PROT_STUFF

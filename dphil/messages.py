@@ -15,6 +15,8 @@ from enum import IntEnum, IntFlag
 CHANNELS: tuple[str, ...] = ("p1", "p2", "p3", "p4", "p5", "p6", "beta6")
 #: Thruster numbers 1..6.
 THRUSTERS: tuple[int, ...] = (1, 2, 3, 4, 5, 6)
+#: The nodes of a run, in lockstep order (plant first: it is the time master).
+ROLES: tuple[str, ...] = ("plant", "controller", "ecu1", "ecu2", "ecu3", "ecu4", "ecu5", "ecu6")
 
 
 class NodeId(IntEnum):

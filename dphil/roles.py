@@ -6,6 +6,7 @@ from __future__ import annotations
 from dphil.codec import Codec
 from dphil.environment import Environment
 from dphil.messages import (
+    ROLES,
     Command,
     Heartbeat,
     NodeId,
@@ -20,8 +21,6 @@ from dphil.nodes.plant import PlantNode
 from dphil.scenario import Scenario
 from dphil.triggers import PolicyName, make_policies
 from firmware_sim.ecu import ThrusterEcu
-
-ROLES: tuple[str, ...] = ("plant", "controller", "ecu1", "ecu2", "ecu3", "ecu4", "ecu5", "ecu6")
 
 
 def check_role(role: str) -> str:
