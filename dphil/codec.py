@@ -115,6 +115,34 @@ class CodecStats:
         }
 
 
+class ReceiverCounters:
+    """Receiver-side alive-counter state, one checker per CAN ID, and the mapping of its E2E
+    verdict to a :class:`DecodeStatus` (shared by every codec, so all classify alike)."""
+
+    def __init__(self, max_delta: int) -> None:
+        self.max_delta = max_delta
+        self._checkers: dict[int, e2e.CounterChecker] = {}
+
+    def classify(self, arb: int, counter: int) -> tuple[DecodeStatus, int]:
+        """(status, frames lost) of a frame with a valid CRC carrying ``counter``."""
+        checker = self._checkers.get(arb)
+        if checker is None:
+            checker = self._checkers[arb] = e2e.CounterChecker(self.max_delta)
+        check = checker.check(counter)
+        st = check.status
+        if st is e2e.E2EStatus.REPEATED:
+            return DecodeStatus.REPEATED, 0
+        if st is e2e.E2EStatus.WRONG_SEQUENCE or st is e2e.E2EStatus.ERROR:
+            return DecodeStatus.WRONG_SEQUENCE, 0
+        if st is e2e.E2EStatus.OK_SOME_LOST:
+            return DecodeStatus.OK_SOME_LOST, check.lost
+        return DecodeStatus.OK, 0
+
+    def clear(self) -> None:
+        """Forget every reference counter (the next frame of each ID is accepted as initial)."""
+        self._checkers.clear()
+
+
 @dataclass(frozen=True, slots=True)
 class _Field:
     """One value signal: dataclass attribute, DBC signal and how it is checked and quantised."""
@@ -251,7 +279,7 @@ class Codec:
             self._by_key[(spec.cls, _key_of_fixed(spec.cls, spec.fixed))] = spec
             self._channels[spec.frame_id] = spec.channel
         self._tx_counters: dict[int, e2e.AliveCounter] = {}
-        self._rx_checkers: dict[int, e2e.CounterChecker] = {}
+        self._rx = ReceiverCounters(max_delta)
 
     @classmethod
     def from_dbc(cls, path: str | Path | None = None, **kwargs: Any) -> Codec:
@@ -437,19 +465,12 @@ class Codec:
         if data_id is not None:
             if data[e2e.CRC_BYTE] != e2e.e2e_crc(data_id, data):
                 return DecodeResult(DecodeStatus.CRC_ERROR, arb, name)
-            checker = self._rx_checkers.get(arb)
-            if checker is None:
-                checker = self._rx_checkers[arb] = e2e.CounterChecker(self.max_delta)
-            check = checker.check(data[e2e.COUNTER_BYTE] & 0x0F)
-            st = check.status
-            if st is e2e.E2EStatus.REPEATED:
-                return DecodeResult(DecodeStatus.REPEATED, arb, name)
-            if st is e2e.E2EStatus.WRONG_SEQUENCE or st is e2e.E2EStatus.ERROR:
-                return DecodeResult(
-                    DecodeStatus.WRONG_SEQUENCE, arb, name, detail=f"counter {data[1] & 15}"
-                )
-            if st is e2e.E2EStatus.OK_SOME_LOST:
-                status, lost = DecodeStatus.OK_SOME_LOST, check.lost
+            counter = data[e2e.COUNTER_BYTE] & 0x0F
+            status, lost = self._rx.classify(arb, counter)
+            if status is DecodeStatus.REPEATED:
+                return DecodeResult(status, arb, name)
+            if status is DecodeStatus.WRONG_SEQUENCE:
+                return DecodeResult(status, arb, name, detail=f"counter {counter}")
         decoded = spec.cmsg.decode(data, decode_choices=False)
         kwargs = dict(spec.fixed)
         for f in spec.fields:
@@ -467,7 +488,7 @@ class Codec:
 
     def reset_receiver(self) -> None:
         """Forget all receiver counters (the next frame of each ID is accepted as initial)."""
-        self._rx_checkers.clear()
+        self._rx.clear()
 
 
 def _key_of_fixed(cls: type, fixed: dict[str, Any]) -> Any:

@@ -25,7 +25,14 @@ import can
 import cantools
 
 from dphil import e2e
-from dphil.codec import CodecStats, DecodeResult, DecodeStatus, EncodeError, _safe_id
+from dphil.codec import (
+    CodecStats,
+    DecodeResult,
+    DecodeStatus,
+    EncodeError,
+    ReceiverCounters,
+    _safe_id,
+)
 from dphil.codec import _key_of_msg as _key_of
 from dphil.config import ConfigError, from_mapping
 from dphil.messages import (
@@ -270,7 +277,7 @@ class MappedCodec:
         self._specs: dict[int, _Spec] = {}  # by frame ID (unique across 11/29 bit, checked)
         self._by_key: dict[tuple[type, Any], tuple[_Spec, _Binding]] = {}
         self._tx_counters: dict[int, e2e.AliveCounter] = {}
-        self._rx_checkers: dict[int, e2e.CounterChecker] = {}
+        self._rx = ReceiverCounters(max_delta)
         self._build(mapping)
 
     @classmethod
@@ -825,19 +832,12 @@ class MappedCodec:
         raw = spec.cmsg.decode(data, decode_choices=False, scaling=False)
         status, lost = DecodeStatus.OK, 0
         if spec.counter is not None:
-            checker = self._rx_checkers.get(arb)
-            if checker is None:
-                checker = self._rx_checkers[arb] = e2e.CounterChecker(self.max_delta)
             value = int(raw[spec.counter])
-            check = checker.check(value)
-            st = check.status
-            if st is e2e.E2EStatus.REPEATED:
-                return MappedDecodeResult(DecodeStatus.REPEATED, arb, name)
-            if st is e2e.E2EStatus.WRONG_SEQUENCE or st is e2e.E2EStatus.ERROR:
-                return MappedDecodeResult(DecodeStatus.WRONG_SEQUENCE, arb, name,
-                                          detail=f"counter {value}")
-            if st is e2e.E2EStatus.OK_SOME_LOST:
-                status, lost = DecodeStatus.OK_SOME_LOST, check.lost
+            status, lost = self._rx.classify(arb, value)
+            if status is DecodeStatus.REPEATED:
+                return MappedDecodeResult(status, arb, name)
+            if status is DecodeStatus.WRONG_SEQUENCE:
+                return MappedDecodeResult(status, arb, name, detail=f"counter {value}")
         messages = []
         for binding in spec.bindings:
             msg, why = self._unpack(binding, raw)
@@ -849,4 +849,4 @@ class MappedCodec:
 
     def reset_receiver(self) -> None:
         """Forget all receiver counters (the next frame of each ID is accepted as initial)."""
-        self._rx_checkers.clear()
+        self._rx.clear()
