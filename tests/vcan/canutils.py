@@ -52,6 +52,24 @@ def require_tool(name: str) -> str:
     return path
 
 
+def _alive(pid: int) -> bool:
+    """True while ``pid`` exists and is not a zombie."""
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except (OSError, IndexError):
+        return False
+    return state != "Z"
+
+
+def _fd_target(pid: int, fd: str) -> str:
+    """Where one of ``pid``'s descriptors points; '' if it closed meanwhile (at start-up the
+    dynamic loader opens and closes files, so a listed fd may be gone when read)."""
+    try:
+        return os.readlink(f"/proc/{pid}/fd/{fd}")
+    except OSError:
+        return ""
+
+
 def wait_listening(pid: int, timeout: float = 30.0) -> None:
     """Block until process ``pid`` has a socket and sleeps in select/poll (so it is bound).
 
@@ -60,15 +78,13 @@ def wait_listening(pid: int, timeout: float = 30.0) -> None:
     """
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
+        if not _alive(pid):
+            raise RuntimeError(f"process {pid} ended before it was listening")
         try:
-            fds = os.listdir(f"/proc/{pid}/fd")
-            has_socket = any(
-                os.readlink(f"/proc/{pid}/fd/{fd}").startswith("socket:") for fd in fds
-            )
+            has_socket = any(_fd_target(pid, fd).startswith("socket:")
+                             for fd in os.listdir(f"/proc/{pid}/fd"))
             wchan = Path(f"/proc/{pid}/wchan").read_text()
-        except (FileNotFoundError, ProcessLookupError):
-            raise RuntimeError(f"process {pid} ended before it was listening") from None
-        except OSError:
+        except OSError:  # the process changes under us (starting up, or just ended): look again
             has_socket, wchan = False, ""
         if has_socket and ("select" in wchan or "poll" in wchan):
             return
