@@ -50,6 +50,8 @@ class HilOptions:
     stuffing: str = "exact"
     timeout_s: float = 30.0  # lockstep: longest wait for a frame before a node gives up
     python: str | None = None  # interpreter for node processes (default: this one)
+    launch: Literal["fork", "exec"] = "fork"  # fork this process (imports done) or exec python
+    start_margin_s: float = 3.0  # realtime with processes: step 0 this long after the start
     extra_env: dict[str, str] = field(default_factory=dict)
 
     def resolved_channel(self) -> str:

@@ -8,16 +8,19 @@ processes get PR_SET_PDEATHSIG, so they die with the orchestrator: no orphans.
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import os
+import runpy
 import select
 import signal
 import subprocess
 import sys
 import time
+import traceback
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import IO, Any, Literal, NoReturn, Protocol
 
 from dphil.roles import ROLES
 
@@ -44,12 +47,136 @@ def _die_with_parent() -> None:  # runs in the child between fork and exec
         pass
 
 
+Launch = Literal["fork", "exec"]
+
+
+class ChildProcess(Protocol):
+    """What the group needs of a child: the part of ``subprocess.Popen`` it uses."""
+
+    pid: int
+    stdout: IO[str] | None
+
+    def poll(self) -> int | None: ...
+    def wait(self, timeout: float | None = None) -> int: ...
+    def terminate(self) -> None: ...
+    def kill(self) -> None: ...
+
+
+class ForkedProcess:
+    """A node forked from this process, which has already imported dphil, numpy, python-can
+    and cantools: a forked node starts in milliseconds where a fresh interpreter spends
+    seconds importing (20 s under QEMU's TCG).  The child runs the same entry point as the
+    exec launcher (``python -m MODULE ARGS``) through :func:`runpy.run_module`.  With
+    ``gated``, the child waits until :meth:`release` before it runs (the plant starts last)."""
+
+    def __init__(self, argv: list[str], stderr_path: Path, env: dict[str, str] | None = None,
+                 gated: bool = False) -> None:
+        if argv[1:2] != ["-m"]:
+            raise ValueError(f"fork launcher needs a 'python -m MODULE' command, not {argv}")
+        module, args = argv[2], argv[3:]
+        out_r, out_w = os.pipe()
+        gate_r, gate_w = os.pipe() if gated else (-1, -1)
+        err_fd = os.open(stderr_path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+        sys.stdout.flush()
+        sys.stderr.flush()
+        pid = os.fork()
+        if pid == 0:  # the child never returns from here
+            os.close(out_r)
+            if gate_w >= 0:
+                os.close(gate_w)
+            if env is not None:
+                os.environ.clear()
+                os.environ.update(env)
+            _child(module, args, out_w, err_fd, gate_r)
+        os.close(out_w)
+        os.close(err_fd)
+        if gate_r >= 0:
+            os.close(gate_r)
+        self.pid = pid
+        self.stdout: IO[str] | None = os.fdopen(out_r, "r")
+        self._gate = gate_w
+        self.returncode: int | None = None
+
+    def release(self) -> None:
+        """Let a gated child run."""
+        if self._gate >= 0:
+            os.write(self._gate, b"g")
+            os.close(self._gate)
+            self._gate = -1
+
+    def _reap(self, flags: int) -> int | None:
+        if self.returncode is None:
+            try:
+                pid, status = os.waitpid(self.pid, flags)
+            except ChildProcessError:
+                return self.returncode
+            if pid == self.pid:
+                self.returncode = os.waitstatus_to_exitcode(status)
+        return self.returncode
+
+    def poll(self) -> int | None:
+        return self._reap(os.WNOHANG)
+
+    def wait(self, timeout: float | None = None) -> int:
+        deadline = None if timeout is None else time.monotonic() + timeout
+        while (rc := self.poll()) is None:
+            if deadline is not None and time.monotonic() > deadline:
+                raise subprocess.TimeoutExpired(f"pid {self.pid}", timeout or 0.0)
+            time.sleep(0.01)
+        return rc
+
+    def _signal(self, sig: int) -> None:
+        if self.poll() is None:
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(self.pid, sig)
+
+    def terminate(self) -> None:
+        self._signal(signal.SIGTERM)
+
+    def kill(self) -> None:
+        self._signal(signal.SIGKILL)
+
+
+def _child(module: str, args: list[str], out_fd: int, err_fd: int, gate_fd: int) -> NoReturn:
+    """In a forked child: stdout to the pipe, stderr to the file, default signal handlers,
+    wait at the gate, then ``python -m module args`` in this interpreter; never returns."""
+    code = 1
+    try:
+        _die_with_parent()
+        for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGCHLD, signal.SIGPIPE):
+            signal.signal(sig, signal.SIG_DFL)
+        null = os.open(os.devnull, os.O_RDONLY)
+        os.dup2(null, 0)
+        os.dup2(out_fd, 1)
+        os.dup2(err_fd, 2)
+        sys.stdin = open(0, closefd=False)  # noqa: SIM115 - the child's lifetime
+        sys.stdout = open(1, "w", buffering=1, closefd=False)  # noqa: SIM115
+        sys.stderr = open(2, "w", buffering=1, closefd=False)  # noqa: SIM115
+        if gate_fd >= 0 and os.read(gate_fd, 1) != b"g":
+            os._exit(1)  # the orchestrator went away before releasing us
+        sys.argv = [module, *args]
+        try:
+            runpy.run_module(module, run_name="__main__", alter_sys=True)
+            code = 0
+        except SystemExit as exc:
+            code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
+        except BaseException:
+            traceback.print_exc()
+            code = 1
+    finally:
+        try:
+            sys.stdout.flush()
+            sys.stderr.flush()
+        finally:
+            os._exit(code)
+
+
 @dataclass
 class NodeProcess:
     """One started node."""
 
     role: str
-    proc: subprocess.Popen[str]
+    proc: ChildProcess
     stderr_path: Path
     ready: bool = False
 
@@ -68,14 +195,23 @@ class ProcessGroup:
     workdir: Path
     procs: list[NodeProcess] = field(default_factory=list)
 
-    def start(self, role: str, argv: list[str], env: dict[str, str] | None = None) -> NodeProcess:
-        """Start ``argv`` for ``role``; stdout is a pipe (READY line), stderr a file."""
+    def start(self, role: str, argv: list[str], env: dict[str, str] | None = None,
+              launch: Launch = "exec", gated: bool = False) -> NodeProcess:
+        """Start ``argv`` for ``role``; stdout is a pipe (READY line), stderr a file.
+
+        ``launch="fork"`` forks this process instead of executing ``argv[0]`` (``env`` is
+        set in the child); ``gated`` children wait for ``release``."""
         err = self.workdir / f"{role}.stderr"
-        with open(err, "w") as err_file:  # the child keeps its own descriptor
-            proc = subprocess.Popen(
-                argv, stdout=subprocess.PIPE, stderr=err_file, text=True, env=env,
-                preexec_fn=_die_with_parent,
-            )
+        proc: ChildProcess
+        if launch == "fork":
+            proc = ForkedProcess(argv, err, env, gated=gated)
+        else:
+            with open(err, "w") as err_file:  # the child keeps its own descriptor
+                proc = subprocess.Popen(
+                    argv, stdout=subprocess.PIPE, stderr=err_file, text=True, env=env,
+                    preexec_fn=_die_with_parent,
+                )
+        (self.workdir / f"{role}.pid").write_text(f"{proc.pid}\n")
         np_ = NodeProcess(role, proc, err)
         self.procs.append(np_)
         return np_
@@ -185,40 +321,56 @@ def run_processes(sc: Any, opts: Any, out: Path | None, progress: Any, seed: int
     work.mkdir(parents=True, exist_ok=True)
     scenario_file = save_scenario(sc, work / "scenario.json")
     python = opts.python or sys.executable
-    mon_bus, info = open_bus("socketcan", channel, None, receive_own_messages=False)
-    monitor = Monitor(out / "bus.log", channel, opts.bitrate, opts.stuffing,
-                      sc.run.dt_s if opts.mode == "lockstep" else None)
-    notifier = can.Notifier(mon_bus, [monitor], timeout=0.05)
-    group = ProcessGroup(work)
-    env = {**os.environ, **opts.extra_env}
+    launch: Launch = opts.launch
     n = sc.run.n_steps
     start_at = None
-    if opts.mode == "realtime":
-        start_at = time.time() + 3.0  # common step 0 for every process
+    if opts.mode == "realtime":  # common step 0 for every process
+        start_at = time.time() + opts.start_margin_s
+    group = ProcessGroup(work)
+    env = {**os.environ, **opts.extra_env}
+
+    def start(role: str, gated: bool = False) -> NodeProcess:
+        argv = role_argv(role, python, scenario_file, channel, opts.mode, opts.trigger,
+                         opts.period_s, opts.timeout_s, work, start_at)
+        return group.start(role, argv, env, launch=launch, gated=gated)
+
     t0 = time.perf_counter()
+    followers: list[NodeProcess] = []
+    plant: NodeProcess | None = None
+    mon_bus = notifier = monitor = None
     try:
-        followers = [r for r in ROLES if r != "plant"]
-        started = [group.start(r, role_argv(r, python, scenario_file, channel, opts.mode,
-                                            opts.trigger, opts.period_s, opts.timeout_s, work,
-                                            start_at), env) for r in followers]
-        group.wait_ready(started, timeout_s=max(60.0, opts.timeout_s))
-        plant = group.start("plant", role_argv("plant", python, scenario_file, channel,
-                                               opts.mode, opts.trigger, opts.period_s,
-                                               opts.timeout_s, work, start_at), env)
-        group.wait_ready([plant], timeout_s=max(60.0, opts.timeout_s))
+        # Forked children are made before this process starts any thread (the monitor's
+        # notifier): the plant, the time master, waits at its gate until the others listen.
+        followers = [start(r) for r in ROLES if r != "plant"]
+        if launch == "fork":
+            plant = start("plant", gated=True)
+        mon_bus, info = open_bus("socketcan", channel, None, receive_own_messages=False)
+        monitor = Monitor(out / "bus.log", channel, opts.bitrate, opts.stuffing,
+                          sc.run.dt_s if opts.mode == "lockstep" else None)
+        notifier = can.Notifier(mon_bus, [monitor], timeout=0.05)
+        ready_s = max(60.0, opts.timeout_s)
+        group.wait_ready(followers, timeout_s=ready_s)
+        if plant is None:
+            plant = start("plant")
+        elif isinstance(plant.proc, ForkedProcess):
+            plant.proc.release()
+        group.wait_ready([plant], timeout_s=ready_s)
 
         def poll() -> None:
             if progress is not None:
-                steps = monitor.meter.frames  # rough: frames seen so far
+                steps = monitor.meter.frames  # type: ignore[union-attr]  # rough
                 progress(min(n - 1, steps // 9), n, steps)
 
         group.wait_all(timeout_s=None, on_poll=poll)
         wall = time.perf_counter() - t0
     except BaseException:
         stopped = group.stop()
-        notifier.stop()
-        mon_bus.shutdown()
-        monitor.stop()
+        if notifier is not None:
+            notifier.stop()
+        if mon_bus is not None:
+            mon_bus.shutdown()
+        if monitor is not None:
+            monitor.stop()
         if stopped:
             print(f"dphil hil: stopped nodes {', '.join(stopped)}", file=sys.stderr)
         raise

@@ -53,3 +53,69 @@ def test_role_argv(tmp_path):
     argv = role_argv("controller", "py", tmp_path / "s.json", "vcan0", "lockstep", "periodic",
                      0.5, 5.0, tmp_path, None)
     assert argv[argv.index("--trigger") + 1] == "periodic" and "--period" in argv
+
+
+NODE_MODULE = """
+import os, sys, time
+print("READY", flush=True)
+mode = sys.argv[1]
+if mode == "env":
+    sys.stderr.write(os.environ.get("DPHIL_TEST_VALUE", "unset") + "\\n")
+    sys.exit(0)
+if mode == "exit":
+    sys.exit(int(sys.argv[2]))
+if mode == "raise":
+    raise RuntimeError("broken node")
+time.sleep(60)
+"""
+
+
+@pytest.fixture
+def node_module(tmp_path, monkeypatch):
+    """A module ``fakenode`` importable by forked children: prints READY, then acts on argv."""
+    (tmp_path / "fakenode.py").write_text(NODE_MODULE)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    return ["python", "-m", "fakenode"]
+
+
+def test_forked_node_runs_the_module_with_its_argv_and_env(tmp_path, node_module):
+    g = ProcessGroup(tmp_path)
+    a = g.start("ecu1", [*node_module, "exit", "0"], launch="fork")
+    b = g.start("ecu2", [*node_module, "env"], {"DPHIL_TEST_VALUE": "forty-two"}, launch="fork")
+    g.wait_ready([a, b], timeout_s=20)
+    g.wait_all(timeout_s=20)
+    assert a.proc.poll() == 0 and b.proc.poll() == 0
+    assert b.stderr_tail() == "forty-two"
+    g.stop()
+
+
+def test_forked_node_failures_are_named(tmp_path, node_module):
+    g = ProcessGroup(tmp_path)
+    p = g.start("plant", [*node_module, "raise"], launch="fork")
+    g.wait_ready([p], timeout_s=20)
+    with pytest.raises(NodeFailure, match=r"node plant exited with code 1.*broken node"):
+        g.wait_all(timeout_s=20)
+    g.stop()
+    g = ProcessGroup(tmp_path)
+    q = g.start("ecu5", [*node_module, "sleep"], launch="fork")
+    g.wait_ready([q], timeout_s=20)
+    q.proc.kill()
+    with pytest.raises(NodeFailure, match="node ecu5 killed by signal 9"):
+        g.wait_all(timeout_s=20)
+    g.stop()
+
+
+def test_gated_fork_waits_for_release(tmp_path, node_module):
+    g = ProcessGroup(tmp_path)
+    p = g.start("plant", [*node_module, "exit", "0"], launch="fork", gated=True)
+    with pytest.raises(TimeoutError, match="plant"):
+        g.wait_ready([p], timeout_s=0.5)  # held at the gate: no READY
+    p.proc.release()
+    g.wait_ready([p], timeout_s=20)
+    assert p.proc.wait(timeout=20) == 0
+    g.stop()
+
+
+def test_fork_launcher_needs_a_module_command(tmp_path):
+    with pytest.raises(ValueError, match="python -m MODULE"):
+        ProcessGroup(tmp_path).start("ecu1", [sys.executable, "-c", "pass"], launch="fork")

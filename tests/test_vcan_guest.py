@@ -1,4 +1,4 @@
-"""Host-side tests of dphil.vcan_guest's pure parts (no QEMU boot; fast)."""
+"""Host-side tests of tools/vcan_guest.py's pure parts (no QEMU boot; fast)."""
 
 from __future__ import annotations
 
@@ -8,8 +8,7 @@ import sys
 from pathlib import Path
 
 import pytest
-
-from dphil import vcan_guest as vg
+import vcan_guest as vg  # tools/ is on pytest's pythonpath (pyproject)
 
 # Shaped like the real modules.dep of Debian's 6.1 kernel (trimmed to what matters).
 MODULES_DEP = """\
@@ -149,7 +148,8 @@ def test_parse_args() -> None:
     assert args.command == ["pytest", "-x"]
     assert vg.parse_args(["--", "ls", "--", "x"]).command == ["ls", "--", "x"]
     default = vg.parse_args(["--", "true"])
-    assert default.timeout == 900 and default.memory == 1024 and default.workdir is None
+    assert default.timeout is None and default.budget == 300
+    assert default.memory == 1024 and default.workdir is None
     with pytest.raises(SystemExit):
         vg.parse_args(["--keep"])
 
@@ -167,7 +167,7 @@ def test_missing_qemu_gives_install_hint(tmp_path: Path) -> None:
     empty.mkdir()
     env = {**os.environ, "PATH": str(empty), "DPHIL_VCAN_CACHE": str(tmp_path / "cache")}
     proc = subprocess.run(
-        [sys.executable, "-m", "dphil.vcan_guest", "--", "true"],
+        [sys.executable, vg.__file__, "--", "true"],
         capture_output=True, text=True, env=env, timeout=60, check=False,
     )  # fmt: skip
     assert proc.returncode == vg.EXIT_TOOL
@@ -187,3 +187,30 @@ def test_decompress_module(tmp_path: Path) -> None:
     for name in ("a.ko.xz", "b.ko.gz", "c.ko"):
         vg.decompress_module(tmp_path / name, tmp_path / "out.ko")
         assert (tmp_path / "out.ko").read_bytes() == raw
+
+
+def test_deadline_scales_with_the_measured_slowdown() -> None:
+    ref = vg.REFERENCE_SLOWDOWN
+    assert vg.run_deadline(100.0, ref, None) == 100.0
+    assert vg.run_deadline(100.0, 2 * ref, None) == 200.0
+    assert vg.run_deadline(100.0, ref / 3, None) == 100.0  # never below the budget
+    assert vg.run_deadline(100.0, 10 * ref, 42.0) == 42.0  # --timeout wins
+    assert vg.too_slow_message(3 * ref, 4.0, 300.0) is None
+    msg = vg.too_slow_message(5 * ref, 4.0, 300.0)
+    assert msg is not None and "slower than the host" in msg and "--max-slowdown" in msg
+
+
+def test_command_script_measures_speed_first(tmp_path: Path) -> None:
+    script = vg.command_script(["pytest", "-x"], {"A": "1"}, "/w", sys.executable, "/s")
+    lines = script.splitlines()
+    assert "speed=$(" in script and "/s/speed" in script
+    assert lines[-1].startswith("exec env -i A=1 DPHIL_VCAN_SLOWDOWN=")
+    subprocess.run(["sh", "-n", "-c", script], check=True)
+
+
+def test_calibration_prints_seconds_and_ratio() -> None:
+    env = {**os.environ, "DPHIL_VCAN_HOST_CALIB_S": "0.0001"}
+    out = subprocess.run([sys.executable, "-c", vg.CALIBRATION], capture_output=True,
+                         text=True, env=env, check=True).stdout.split()
+    seconds, ratio = float(out[0]), float(out[1])
+    assert seconds > 0 and ratio == pytest.approx(seconds / 0.0001, rel=0.01)

@@ -41,6 +41,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "realtime: every node on the wall clock")
     p.add_argument("--processes", action="store_true",
                    help="run each node as its own OS process (needs socketcan)")
+    p.add_argument("--launch", default="fork", choices=["fork", "exec"],
+                   help="with --processes: fork each node from this process, which has "
+                        "imported everything once (default), or exec a fresh interpreter")
     p.add_argument("--trigger", default="self",
                    choices=["self", "periodic", "periodic-matched", "event"],
                    help="transmission policy of the controller (default self)")
@@ -96,7 +99,8 @@ def run(args: argparse.Namespace) -> int:
         return 2
     opts = HilOptions(interface=args.interface, channel=args.channel, bitrate=args.bitrate,
                       mode=args.mode, processes=args.processes, trigger=trigger,
-                      period_s=period, stuffing=args.stuffing, timeout_s=args.timeout)
+                      period_s=period, stuffing=args.stuffing, timeout_s=args.timeout,
+                      launch=args.launch)
     out = Path(args.out) if args.out else Path("out") / "hil"
     quiet = args.quiet or args.json
     if not quiet:

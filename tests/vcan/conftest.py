@@ -1,7 +1,7 @@
 """Skip everything in tests/vcan unless a SocketCAN vcan interface can be opened.
 
 On machines without CAN in the kernel (ours and CI's) these tests only run inside the QEMU
-guest of ``python -m dphil.vcan_guest`` (see ``.ci/vcan`` and docs/vcan.md).  The skip is an
+guest of ``python tools/vcan_guest.py`` (see ``.ci/vcan`` and docs/vcan.md).  The skip is an
 autouse fixture of this directory, so nothing is registered for the rest of the suite.  If
 $DPHIL_VCAN is set (the guest sets it) a missing interface fails instead: a broken guest
 must not pass as "all skipped".

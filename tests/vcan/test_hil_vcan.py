@@ -25,16 +25,18 @@ from . import canutils
 pytestmark = pytest.mark.vcan
 
 COMMAND_IDS = set(range(0x101, 0x108))
-SLOW_START_S = 600.0  # Python under software emulation starts slowly: generous timeouts
+#: how much slower than the host this machine runs Python (measured by the guest at boot)
+SLOWDOWN = max(1.0, float(os.environ.get("DPHIL_VCAN_SLOWDOWN") or 1.0))
+WAIT_S = 10.0 * SLOWDOWN  # the longest a node waits for a frame, or a test for a node
 
 
 def opts(**kw) -> HilOptions:
     return HilOptions(interface="socketcan", channel=canutils.interface(),
-                      timeout_s=SLOW_START_S, **kw)
+                      timeout_s=WAIT_S, start_margin_s=0.2 * SLOWDOWN, **kw)
 
 
 def test_multiprocess_lockstep_equals_simulation(artefact_dir: Path) -> None:
-    sc = load_scenario("paper", ["run.duration_s=3.0"])
+    sc = load_scenario("paper", ["run.duration_s=2.0"])
     with canutils.start_candump(artefact_dir / "candump.log") as dump:
         hil = run_hil(sc, opts(processes=True), artefact_dir / "hil")
         theirs = dump.stop()
@@ -72,7 +74,7 @@ def test_busload_equals_canbusload_exact(artefact_dir: Path) -> None:
 
 
 def test_realtime_multiprocess_few_seconds(artefact_dir: Path) -> None:
-    sc = load_scenario("paper", ["run.duration_s=3.0"])
+    sc = load_scenario("paper", ["run.duration_s=2.0"])
     hil = run_hil(sc, opts(processes=True, mode="realtime"), artefact_dir / "rt")
     for role, node in hil.nodes.items():
         lat = node["lateness"]
@@ -83,17 +85,12 @@ def test_realtime_multiprocess_few_seconds(artefact_dir: Path) -> None:
         json.dumps({r: n["lateness"] for r, n in hil.nodes.items()}, indent=1))
 
 
-def _pids_of(pattern: str) -> list[int]:
-    pids = []
-    for entry in Path("/proc").iterdir():
-        if entry.name.isdigit():
-            try:
-                cmd = (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode()
-            except OSError:
-                continue
-            if pattern in cmd:
-                pids.append(int(entry.name))
-    return pids
+def _alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != "Z"
 
 
 def test_killed_node_stops_the_run(artefact_dir: Path) -> None:
@@ -102,27 +99,27 @@ def test_killed_node_stops_the_run(artefact_dir: Path) -> None:
     workdir = out / "nodes"
 
     def killer() -> None:
-        deadline = time.monotonic() + SLOW_START_S
+        deadline = time.monotonic() + WAIT_S
         while time.monotonic() < deadline:
-            if (workdir / "plant.stderr").exists():
-                time.sleep(3.0)  # let the run get going
-                for pid in _pids_of(f"--trace-out {workdir}/ecu1.npz"):
-                    os.kill(pid, signal.SIGKILL)
+            if (workdir / "plant.pid").exists() and (workdir / "ecu1.pid").exists():
+                time.sleep(0.2 * SLOWDOWN)  # let the run get going
+                os.kill(int((workdir / "ecu1.pid").read_text()), signal.SIGKILL)
                 return
-            time.sleep(0.2)
+            time.sleep(0.05)
 
     th = threading.Thread(target=killer, daemon=True)
     th.start()
     with pytest.raises(NodeFailure, match="node ecu1 killed by signal 9"):
         run_hil(sc, opts(processes=True), out)
     th.join(5)
-    time.sleep(1.0)
-    assert _pids_of(f"{workdir}/") == []  # no orphan node process left
+    pids = [int(f.read_text()) for f in workdir.glob("*.pid")]
+    assert len(pids) == 8
+    assert [p for p in pids if _alive(p)] == []  # no orphan node process left
 
 
 def test_faults_same_in_processes_as_in_one_process(artefact_dir: Path) -> None:
     specs = '["drop:p1:0.3", "corrupt:fb2:0.05", "duplicate:pos:0.01"]'
-    sc = load_scenario("paper", ["run.duration_s=3.0", f"faults.specs={specs}"])
+    sc = load_scenario("paper", ["run.duration_s=2.0", f"faults.specs={specs}"])
     multi = run_hil(sc, opts(processes=True), artefact_dir / "multi")
     single = run_hil(sc, HilOptions(), artefact_dir / "single")  # python-can virtual
     fm, fs = multi.summary()["faults"], single.summary()["faults"]
