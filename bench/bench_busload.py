@@ -1,7 +1,7 @@
 """Benchmark: analyse a 1,000,000-frame candump log with exact stuffing (not a test).
 
 Generates the log in a temporary directory (dphil's IDs and lengths, random payloads, so the
-per-content bit cache rarely helps), times ``dphil.busload.analyse_log`` + ``report()``, and
+per-content bit cache rarely helps), times ``dphil.busload.meter.analyse_log`` + ``report()``, and
 python-can's plain CanutilsLogReader over the same file in the same run.
 
     python bench/bench_busload.py [--frames N] [--stuffing exact|worst|none]
@@ -18,7 +18,7 @@ from pathlib import Path
 
 import can
 
-from dphil.busload import analyse_log
+from dphil.busload.meter import analyse_log
 
 #: (CAN ID, data length) mix: commands, position, feedback, heartbeats, sync/acks.
 MIX = (

@@ -5,9 +5,9 @@ from __future__ import annotations
 
 import time
 
-from dphil.codec import Codec
-from dphil.environment import Environment, EnvironmentParams
-from dphil.messages import PositionMeasurement, ThrusterFeedback
+from dphil.canbus.codec import Codec
+from dphil.model.environment import Environment, EnvironmentParams
+from dphil.protocol.messages import PositionMeasurement, ThrusterFeedback
 
 
 def per_call_us(fn, n: int) -> float:

@@ -10,8 +10,8 @@ from __future__ import annotations
 import argparse
 import time
 
+from dphil.run.sim import build_loop, simulate
 from dphil.scenario import load_scenario
-from dphil.sim import build_loop, simulate
 
 
 def node_split(trigger: str) -> dict[str, float]:

@@ -13,14 +13,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from dphil.canbus.faults import FaultParams
 from dphil.config import ConfigError, apply_override, from_mapping, parse_override, to_dict
-from dphil.controller import ControllerParams
-from dphil.environment import EnvironmentParams
-from dphil.faults import FaultParams
-from dphil.observer import ObserverParams
-from dphil.plant import ShipParams
-from dphil.thrusters import ThrusterParams
-from dphil.triggers import TriggerParams
+from dphil.control.backstepping import ControllerParams
+from dphil.control.observer import ObserverParams
+from dphil.control.triggers import TriggerParams
+from dphil.model.environment import EnvironmentParams
+from dphil.model.ship import ShipParams
+from dphil.model.thrusters import ThrusterParams
 
 
 @dataclass(frozen=True)

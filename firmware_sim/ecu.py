@@ -1,5 +1,5 @@
 """One thruster ECU: last received pitch ratio p_s (and bearing, for the azimuth), hysteresis
-(eq. (5), solved exactly per step by dphil.hysteresis), optional pitch-servo and slew rate
+(eq. (5), solved exactly per step by dphil.model.hysteresis), optional pitch-servo and slew rate
 limits, thrust kappa * u_p, feedback on change or at least every ``feedback_period_s``.
 
 Watchdog: if neither a heartbeat nor a command of the controller arrives within
@@ -14,8 +14,10 @@ from __future__ import annotations
 
 import math
 
-from dphil.hysteresis import jump
-from dphil.messages import (
+from dphil.model.hysteresis import jump
+from dphil.model.ship import wrap_pi
+from dphil.model.thrusters import ThrusterParams, signed_sqrt
+from dphil.protocol.messages import (
     Command,
     Heartbeat,
     Message,
@@ -24,10 +26,8 @@ from dphil.messages import (
     ThrusterFeedback,
     ThrusterStatus,
 )
-from dphil.nodes.base import Node
-from dphil.plant import wrap_pi
+from dphil.protocol.node import Node
 from dphil.scenario import ProtocolParams, WatchdogParams
-from dphil.thrusters import ThrusterParams, signed_sqrt
 
 
 class ThrusterEcu(Node):

@@ -6,12 +6,12 @@ import uuid
 import can
 import pytest
 
-from dphil.bus import BusPort
-from dphil.codec import Codec
-from dphil.e2e import protect
-from dphil.faults import FaultyBus
-from dphil.messages import Command
-from dphil.roles import accepted_ids, make_node
+from dphil.canbus.codec import Codec
+from dphil.canbus.e2e import protect
+from dphil.canbus.faults import FaultyBus
+from dphil.canbus.port import BusPort
+from dphil.protocol.messages import Command
+from dphil.run.roles import accepted_ids, make_node
 from dphil.scenario import load_scenario
 
 SC = load_scenario("paper")

@@ -12,10 +12,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from dphil.busload import BusLoadMeter, Names, analyse_log, read_candump
-from dphil.codec import Codec
-from dphil.framebits import frame_bits, message_bits
-from dphil.messages import Command, Heartbeat, NodeId, SimAck, SimSync
+from dphil.busload.meter import BusLoadMeter, Names, analyse_log, read_candump
+from dphil.canbus.codec import Codec
+from dphil.canbus.framebits import frame_bits, message_bits
+from dphil.protocol.messages import Command, Heartbeat, NodeId, SimAck, SimSync
 from dphil.resources import dbc_path
 
 

@@ -7,9 +7,9 @@ from pathlib import Path
 
 import pytest
 
+from dphil.canbus.codec import Codec
 from dphil.cli.main import main
-from dphil.codec import Codec
-from dphil.messages import Command, PositionMeasurement, SimSync
+from dphil.protocol.messages import Command, PositionMeasurement, SimSync
 
 
 def _run_log(path: Path, commands_every: int, steps: int = 50) -> Path:

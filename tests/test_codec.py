@@ -11,9 +11,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from dphil import e2e
-from dphil.codec import Codec, DecodeStatus, EncodeError
-from dphil.messages import (
+from dphil.canbus import e2e
+from dphil.canbus.codec import Codec, DecodeStatus, EncodeError
+from dphil.protocol.messages import (
     CHANNELS,
     Command,
     Heartbeat,

@@ -5,10 +5,10 @@ import math
 import numpy as np
 import pytest
 
-from dphil.controller import Backstepping, ControllerParams
-from dphil.plant import rotation
+from dphil.control.backstepping import Backstepping, ControllerParams
+from dphil.model.ship import rotation
+from dphil.model.thrusters import Allocation
 from dphil.scenario import load_scenario
-from dphil.thrusters import Allocation
 
 SC = load_scenario("paper")
 

@@ -2,10 +2,10 @@
 
 import pytest
 
-from dphil.messages import Command, PositionMeasurement, ThrusterFeedback, ThrusterStatus
+from dphil.control.triggers import make_policies
 from dphil.nodes.controller import ControllerNode
+from dphil.protocol.messages import Command, PositionMeasurement, ThrusterFeedback, ThrusterStatus
 from dphil.scenario import load_scenario
-from dphil.triggers import make_policies
 
 SC = load_scenario("paper")
 

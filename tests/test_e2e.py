@@ -6,8 +6,8 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from dphil import e2e
-from dphil.e2e import AliveCounter, CounterChecker, E2EStatus
+from dphil.canbus import e2e
+from dphil.canbus.e2e import AliveCounter, CounterChecker, E2EStatus
 
 
 def _crc8_bitwise(data: bytes) -> int:

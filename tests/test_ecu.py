@@ -4,10 +4,10 @@ import math
 
 import pytest
 
-from dphil import hysteresis
-from dphil.messages import Command, Heartbeat, ThrusterFeedback, ThrusterStatus
+from dphil.model import hysteresis
+from dphil.model.thrusters import ThrusterParams
+from dphil.protocol.messages import Command, Heartbeat, ThrusterFeedback, ThrusterStatus
 from dphil.scenario import ProtocolParams, WatchdogParams
-from dphil.thrusters import ThrusterParams
 from firmware_sim.ecu import ThrusterEcu
 
 PARAMS = ThrusterParams("t", "tunnel", 30.0, 0.0, 150e3, xi=1.0, zeta=0.1, k_p=1.5)

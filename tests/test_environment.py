@@ -1,4 +1,4 @@
-"""Tests for dphil.environment: spectra, realisations, sign conventions, API contract."""
+"""Tests for dphil.model.environment: spectra, realisations, sign conventions, API contract."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.integrate import quad
 
-from dphil.environment import (
+from dphil.model.environment import (
     CurrentParams,
     Environment,
     EnvironmentParams,

@@ -13,10 +13,8 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from dphil.bus import BusPort
-from dphil.codec import Codec, DecodeStatus
-from dphil.config import ConfigError, from_mapping
-from dphil.faults import (
+from dphil.canbus.codec import Codec, DecodeStatus
+from dphil.canbus.faults import (
     ERROR_FRAME_ID,
     KINDS,
     ROLES,
@@ -30,7 +28,9 @@ from dphil.faults import (
     sender_of,
     wrap_bus,
 )
-from dphil.messages import Command, NodeId, PositionMeasurement, SimAck, ThrusterFeedback
+from dphil.canbus.port import BusPort
+from dphil.config import ConfigError, from_mapping
+from dphil.protocol.messages import Command, NodeId, PositionMeasurement, SimAck, ThrusterFeedback
 
 CODEC = Codec.from_dbc()
 DT = 0.01
@@ -194,7 +194,7 @@ def test_fault_params_from_mapping() -> None:
 
 
 def test_roles_match_dphil_roles() -> None:
-    from dphil.roles import ROLES as R
+    from dphil.run.roles import ROLES as R
 
     assert R == ROLES
 
@@ -472,9 +472,9 @@ def test_enobufs_raises_and_nothing_is_sent(pair: Pair) -> None:
 
 
 def test_busport_retries_enobufs_and_goes_on(pair: Pair, monkeypatch) -> None:
-    import dphil.bus
+    import dphil.canbus.port
 
-    monkeypatch.setattr(dphil.bus, "SEND_RETRY_PAUSE_S", 0.0)
+    monkeypatch.setattr(dphil.canbus.port, "SEND_RETRY_PAUSE_S", 0.0)
     fb = pair.faulty(pair.tx, "controller", ["enobufs:p1:0.5"], 4)
     port = BusPort(node=None, bus=fb, codec=fresh())  # type: ignore[arg-type]
     for i in range(200):

@@ -3,7 +3,7 @@ controller; every frame accounted for (sent = received + counted lost)."""
 
 import pytest
 
-from dphil.hil import HilOptions, reconcile, run_hil
+from dphil.run.hil import HilOptions, reconcile, run_hil
 from dphil.scenario import load_scenario
 
 COMMANDS = ("p1", "p2", "p3", "p4", "p5", "p6", "beta6")

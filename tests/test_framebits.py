@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from dphil.framebits import FD_LENGTHS, BitCounter, Stuffing, frame_bits, message_bits
+from dphil.canbus.framebits import FD_LENGTHS, BitCounter, Stuffing, frame_bits, message_bits
 
 # --- independent reference: explicit bit lists, bit-wise CRC, explicit stuff-bit insertion ----
 

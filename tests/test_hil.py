@@ -5,10 +5,10 @@ import json
 
 import pytest
 
-from dphil.buslog import FrameTap
-from dphil.hil import HilOptions, frames_from_log, run_hil
+from dphil.canbus.buslog import FrameTap
+from dphil.run.hil import HilOptions, frames_from_log, run_hil
+from dphil.run.sim import simulate
 from dphil.scenario import load_scenario
-from dphil.sim import simulate
 
 COMMAND_IDS = set(range(0x101, 0x108))
 

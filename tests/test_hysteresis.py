@@ -8,7 +8,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 from scipy.integrate import quad, solve_ivp
 
-from dphil import hysteresis as h
+from dphil.model import hysteresis as h
 
 
 def ode_path(u0, v0, v1, xi, zeta, k, duration=1.0):

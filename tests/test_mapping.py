@@ -19,11 +19,11 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from dphil import e2e
-from dphil.codec import DecodeResult, DecodeStatus, EncodeError
+from dphil.canbus import e2e
+from dphil.canbus.codec import DecodeResult, DecodeStatus, EncodeError
+from dphil.canbus.mapping import MappedCodec, MappedDecodeResult, NotCarried
 from dphil.config import ConfigError
-from dphil.mapping import MappedCodec, MappedDecodeResult, NotCarried
-from dphil.messages import (
+from dphil.protocol.messages import (
     CHANNELS,
     THRUSTERS,
     Command,
@@ -97,7 +97,7 @@ def test_example_loads_and_maps_every_kind() -> None:
 
 
 def test_accepted_ids_of_the_roles() -> None:
-    from dphil.roles import accepted_ids
+    from dphil.run.roles import accepted_ids
 
     c = fresh()
     assert accepted_ids("ecu1", c) == {0x0CFF1180, 0x18FF4080}
@@ -225,7 +225,7 @@ def test_crc_and_counter_are_dphil_e2e_profile1() -> None:
     for k in range(20):
         frame = c.encode(Command("p1", 0.1))
         data = bytes(frame.data)
-        assert data[0] == e2e.e2e_crc(0x1110, data)  # byte 0: same CRC as dphil.e2e
+        assert data[0] == e2e.e2e_crc(0x1110, data)  # byte 0: same CRC as dphil.canbus.e2e
         assert e2e.counter_of(data) == k % e2e.COUNTER_MODULUS
 
 
@@ -654,8 +654,8 @@ crc_kind = "none"
 
 
 def test_bus_port_delivers_shared_frames_and_skips_what_the_bus_does_not_carry() -> None:
-    from dphil.bus import BusPort
-    from dphil.nodes.base import Node
+    from dphil.canbus.port import BusPort
+    from dphil.protocol.node import Node
 
     class Sink(Node):
         def __init__(self) -> None:

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from dphil import metrics
+from dphil.run import metrics
 
 
 def test_errors_wrap_heading():

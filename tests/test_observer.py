@@ -5,8 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from dphil.observer import NnObserver, ObserverParams, RbfNetwork
-from dphil.plant import Ship, ShipParams, rotation
+from dphil.control.observer import NnObserver, ObserverParams, RbfNetwork
+from dphil.model.ship import Ship, ShipParams, rotation
 
 
 def test_rbf_value_at_a_centre_and_nearby():

@@ -5,7 +5,7 @@ import time
 
 import pytest
 
-from dphil.orchestrator import NodeFailure, ProcessGroup, role_argv
+from dphil.run.processes import NodeFailure, ProcessGroup, role_argv
 
 READY_AND_SLEEP = "print('READY', flush=True); import time; time.sleep(60)"
 

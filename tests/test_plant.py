@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from dphil.plant import Ship, ShipParams, rotation, wrap_pi
+from dphil.model.ship import Ship, ShipParams, rotation, wrap_pi
 
 
 @given(st.floats(-20.0, 20.0))

@@ -7,7 +7,7 @@ import re
 import pytest
 
 from dphil.cli.main import main
-from dphil.report import write_report
+from dphil.report.html import write_report
 
 
 @pytest.fixture(scope="module")
@@ -18,8 +18,8 @@ def run_dir(tmp_path_factory):
 
 
 def _busload_json(path):
-    from dphil.busload import BusLoadMeter
-    from dphil.busload_report import to_json
+    from dphil.busload.meter import BusLoadMeter
+    from dphil.busload.report import to_json
 
     meter = BusLoadMeter()
     for k in range(200):

@@ -8,11 +8,11 @@ import time
 import can
 import pytest
 
-import dphil.safety
+import dphil.nodes.safety
+from dphil.canbus.codec import Codec
 from dphil.cli.main import build_parser
-from dphil.codec import Codec
-from dphil.messages import Command, Heartbeat, PositionMeasurement
-from dphil.safety import CommandGate, SafetyLimits, reaches_hardware
+from dphil.nodes.safety import CommandGate, SafetyLimits, reaches_hardware
+from dphil.protocol.messages import Command, Heartbeat, PositionMeasurement
 
 
 def test_reaches_hardware():
@@ -65,7 +65,7 @@ def test_hil_refuses_a_bus_that_reaches_thrusters(tmp_path, capsys):
 
 def run_controller(argv, monkeypatch, channel, duration="0.3"):
     """Run `dphil controller` on a virtual bus that pretends to reach hardware."""
-    monkeypatch.setattr(dphil.safety, "reaches_hardware", lambda i, c: True)
+    monkeypatch.setattr(dphil.nodes.safety, "reaches_hardware", lambda i, c: True)
     listener = can.Bus(interface="virtual", channel=channel, preserve_timestamps=True)
     plant = can.Bus(interface="virtual", channel=channel)
     stop = threading.Event()

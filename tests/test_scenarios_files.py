@@ -7,8 +7,8 @@ from pathlib import Path
 
 import pytest
 
+from dphil.run.sim import simulate
 from dphil.scenario import load_scenario, scenario_path
-from dphil.sim import simulate
 
 SCENARIOS = sorted((Path(__file__).resolve().parent.parent / "scenarios").glob("*.toml"))
 

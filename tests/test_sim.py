@@ -6,8 +6,8 @@ import json
 import numpy as np
 import pytest
 
+from dphil.run.sim import matched_period, simulate
 from dphil.scenario import load_scenario
-from dphil.sim import matched_period, simulate
 
 
 def strip(summary):

@@ -8,7 +8,7 @@ import json
 import pytest
 
 from dphil.cli.main import main
-from dphil.sweep import busload_pct, command_frame_bits, grid, pareto_front
+from dphil.run.sweep import busload_pct, command_frame_bits, grid, pareto_front
 
 TINY = ["sweep", "--delta", "0.5,1.0", "--epsilon", "0.1", "--d", "0.1", "--seeds", "1",
         "--duration", "5", "--quiet"]

@@ -7,8 +7,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from dphil.scenario import load_scenario
-from dphil.thrusters import (
+from dphil.model.thrusters import (
     Allocation,
     ThrusterParams,
     azimuth_polar,
@@ -17,6 +16,7 @@ from dphil.thrusters import (
     extended_matrix,
     signed_sqrt,
 )
+from dphil.scenario import load_scenario
 
 THRUSTERS = load_scenario("paper").thrusters
 

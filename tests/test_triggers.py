@@ -5,7 +5,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from dphil.triggers import (
+from dphil.control.triggers import (
     EventTriggered,
     Periodic,
     SelfTriggered,

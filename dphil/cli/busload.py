@@ -7,9 +7,9 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from dphil.busload import DEFAULT_BITRATE, DEFAULT_WINDOWS, BusLoadMeter, Names, analyse_log
-from dphil.busload_report import compare, format_comparison, format_table, to_json, write_html
-from dphil.framebits import Stuffing
+from dphil.busload.meter import DEFAULT_BITRATE, DEFAULT_WINDOWS, BusLoadMeter, Names, analyse_log
+from dphil.busload.report import compare, format_comparison, format_table, to_json, write_html
+from dphil.canbus.framebits import Stuffing
 from dphil.resources import dbc_path
 
 

@@ -95,9 +95,9 @@ def markdown(summaries: dict[str, dict[str, Any]]) -> str:
 
 def run(args: argparse.Namespace) -> int:
     """Run the four policies and write the comparison."""
-    from dphil.output import write_json, write_run
-    from dphil.progress import progress_bar
-    from dphil.sim import matched_period, simulate
+    from dphil.cli.progress import progress_bar
+    from dphil.run.output import write_json, write_run
+    from dphil.run.sim import matched_period, simulate
 
     sc = scenario_or_report(args, "compare")
     if sc is None:
@@ -122,7 +122,7 @@ def run(args: argparse.Namespace) -> int:
     (out / "compare.md").write_text(md)
     write_json(out / "compare.json", summaries)
     if not args.no_plots:
-        from dphil.report import write_report
+        from dphil.report.html import write_report
 
         write_report(out)
     if args.json:

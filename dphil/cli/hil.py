@@ -9,8 +9,8 @@ import sys
 from dataclasses import replace
 from pathlib import Path
 
+from dphil.canbus.faults import fault_argtype
 from dphil.cli.common import add_output_args, add_scenario_args, scenario_or_report
-from dphil.faults import fault_argtype
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -65,10 +65,10 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Run the HIL loop and write its outputs."""
-    from dphil.busload_report import format_table, to_json
-    from dphil.hil import HilOptions, run_hil
-    from dphil.output import write_json, write_run
-    from dphil.progress import progress_bar
+    from dphil.busload.report import format_table, to_json
+    from dphil.cli.progress import progress_bar
+    from dphil.run.hil import HilOptions, run_hil
+    from dphil.run.output import write_json, write_run
 
     sc = scenario_or_report(args, "hil")
     if sc is None:
@@ -78,7 +78,7 @@ def run(args: argparse.Namespace) -> int:
         if args.fault_seed is not None:
             faults = replace(faults, seed=args.fault_seed)
         sc = replace(sc, faults=faults)
-    from dphil.safety import reaches_hardware
+    from dphil.nodes.safety import reaches_hardware
 
     if reaches_hardware(args.interface, args.channel or "vcan0"):
         print(f"dphil hil: {args.channel} can reach real thrusters and every node of dphil hil "
@@ -120,7 +120,7 @@ def run(args: argparse.Namespace) -> int:
     (out / "busload.json").write_text(to_json(res.busload) + "\n")
     write_json(out / "summary.json", summary)
     if not args.no_plots:
-        from dphil.report import write_report
+        from dphil.report.html import write_report
 
         write_report(out)
     if args.json:

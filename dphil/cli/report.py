@@ -24,7 +24,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Write the report."""
-    from dphil.report import write_report
+    from dphil.report.html import write_report
 
     try:
         path = write_report(Path(args.dir), args.title)

@@ -56,10 +56,10 @@ def add_role_args(p: argparse.ArgumentParser) -> None:
 
 def make_codec(args: argparse.Namespace) -> Any:
     """The codec for the bus: dphil.dbc, or the user's DBC through a mapping file."""
-    from dphil.codec import Codec
+    from dphil.canbus.codec import Codec
 
     if args.mapping:
-        from dphil.mapping import MappedCodec
+        from dphil.canbus.mapping import MappedCodec
 
         if not args.dbc:
             raise ConfigError("--mapping needs --dbc (the DBC the mapping refers to)")
@@ -69,11 +69,11 @@ def make_codec(args: argparse.Namespace) -> Any:
 
 def run_role(role: str, args: argparse.Namespace, arm_needed: bool = False) -> int:
     """Run ``role`` on the bus given by ``args`` until the scenario's duration is over."""
-    from dphil.bus import BusPort, id_filters, open_bus
-    from dphil.lockstep import TRIGGER_OF_ROLE, LockstepTimeout, run_follower, run_master
-    from dphil.realtime import lateness_stats, run_realtime
-    from dphil.roles import ROLES, accepted_ids, make_node, node_id
-    from dphil.safety import CommandGate, GatedController, SafetyLimits, reaches_hardware
+    from dphil.canbus.port import BusPort, id_filters, open_bus
+    from dphil.nodes.safety import CommandGate, GatedController, SafetyLimits, reaches_hardware
+    from dphil.run.lockstep import TRIGGER_OF_ROLE, LockstepTimeout, run_follower, run_master
+    from dphil.run.realtime import lateness_stats, run_realtime
+    from dphil.run.roles import ROLES, accepted_ids, make_node, node_id
 
     def say(text: str) -> None:
         if not args.quiet:
@@ -100,7 +100,7 @@ def run_role(role: str, args: argparse.Namespace, arm_needed: bool = False) -> i
               f"{args.channel or 'from config'}): {exc}", file=sys.stderr)
         return EXIT_ERROR
     if sc.faults.active:  # the scenario's faults act on what this node sends (and a cut)
-        from dphil.faults import wrap_bus
+        from dphil.canbus.faults import wrap_bus
 
         t_start = time.monotonic()
         clock = None if args.mode == "lockstep" else (lambda: time.monotonic() - t_start)
@@ -200,7 +200,7 @@ def run_role(role: str, args: argparse.Namespace, arm_needed: bool = False) -> i
 
 def _alive_check(port: Any, codec: Any, timeout_s: float, say: Any) -> None:
     """Listen first: every expected ECU must send a heartbeat before we transmit."""
-    from dphil.messages import Heartbeat
+    from dphil.protocol.messages import Heartbeat
 
     expected = {0x10 + i for i in range(1, 7)}
     seen: set[int] = set()
@@ -232,7 +232,7 @@ def save_trace(node: Any, path: Path) -> None:
     arrays = {k: v for k, v in node.trace.items()}
     tx = getattr(node, "tx", None)
     if tx is not None:
-        from dphil.messages import CHANNELS
+        from dphil.protocol.messages import CHANNELS
 
         arrays["tx_step"] = np.array([k for k, _, _ in tx], dtype=np.int64)
         arrays["tx_channel"] = np.array([CHANNELS.index(c) for _, c, _ in tx], dtype=np.int64)
@@ -242,7 +242,7 @@ def save_trace(node: Any, path: Path) -> None:
 
 def load_trace(path: Path) -> tuple[dict[str, np.ndarray], list[tuple[int, str, float]] | None]:
     """Inverse of :func:`save_trace`."""
-    from dphil.messages import CHANNELS
+    from dphil.protocol.messages import CHANNELS
 
     with np.load(path) as z:
         data = {k: z[k] for k in z.files}

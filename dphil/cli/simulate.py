@@ -56,14 +56,14 @@ def print_summary(summary: dict, file=None) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Run the simulation and write its outputs."""
-    from dphil.output import write_run
-    from dphil.progress import progress_bar
-    from dphil.sim import simulate
+    from dphil.cli.progress import progress_bar
+    from dphil.run.output import write_run
+    from dphil.run.sim import simulate
 
     sc = scenario_or_report(args, "simulate")
     if sc is None:
         return 2
-    from dphil.buslog import FrameTap
+    from dphil.canbus.buslog import FrameTap
 
     if sc.faults.active:
         print(f"dphil simulate: the scenario's faults ({', '.join(sc.faults.specs)}) act on a "
@@ -81,7 +81,7 @@ def run(args: argparse.Namespace) -> int:
             tap.close()
     summary = write_run(res, out, plots=not args.no_plots)
     if not args.no_plots:
-        from dphil.report import write_report
+        from dphil.report.html import write_report
 
         summary["report"] = write_report(out).name
     if args.json:

@@ -73,8 +73,8 @@ def run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from dphil.config import ConfigError
+    from dphil.run.sweep import grid, run_sweep, sweep_document, write_outputs
     from dphil.scenario import load_scenario
-    from dphil.sweep import grid, run_sweep, sweep_document, write_outputs
 
     try:
         sc = load_scenario(args.scenario, args.overrides)

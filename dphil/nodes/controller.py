@@ -14,8 +14,12 @@ import math
 
 import numpy as np
 
-from dphil.controller import Backstepping
-from dphil.messages import (
+from dphil.control.backstepping import Backstepping
+from dphil.control.observer import NnObserver
+from dphil.control.triggers import TransmissionPolicy
+from dphil.model.ship import rotation, wrap_pi
+from dphil.model.thrusters import Allocation, azimuth_polar, column, signed_sqrt
+from dphil.protocol.messages import (
     CHANNELS,
     Command,
     Heartbeat,
@@ -26,12 +30,8 @@ from dphil.messages import (
     ThrusterFeedback,
     ThrusterStatus,
 )
-from dphil.nodes.base import Node
-from dphil.observer import NnObserver
-from dphil.plant import rotation, wrap_pi
+from dphil.protocol.node import Node
 from dphil.scenario import Scenario
-from dphil.thrusters import Allocation, azimuth_polar, column, signed_sqrt
-from dphil.triggers import TransmissionPolicy
 
 
 class ControllerNode(Node):

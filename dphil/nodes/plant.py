@@ -5,8 +5,10 @@ from __future__ import annotations
 
 import math
 
-from dphil.environment import Environment
-from dphil.messages import (
+from dphil.model.environment import Environment
+from dphil.model.ship import Ship
+from dphil.model.thrusters import column
+from dphil.protocol.messages import (
     Heartbeat,
     Message,
     NmtState,
@@ -14,10 +16,8 @@ from dphil.messages import (
     PositionMeasurement,
     ThrusterFeedback,
 )
-from dphil.nodes.base import Node
-from dphil.plant import Ship
+from dphil.protocol.node import Node
 from dphil.scenario import Scenario
-from dphil.thrusters import column
 
 
 class PlantNode(Node):

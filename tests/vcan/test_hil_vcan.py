@@ -14,11 +14,11 @@ from pathlib import Path
 
 import pytest
 
-from dphil.buslog import FrameTap
-from dphil.hil import HilOptions, frames_from_log, run_hil
-from dphil.orchestrator import NodeFailure
+from dphil.canbus.buslog import FrameTap
+from dphil.run.hil import HilOptions, frames_from_log, run_hil
+from dphil.run.processes import NodeFailure
+from dphil.run.sim import simulate
 from dphil.scenario import load_scenario
-from dphil.sim import simulate
 
 from . import canutils
 

@@ -8,8 +8,8 @@ from pathlib import Path
 
 import can
 
-from dphil.codec import Codec
-from dphil.messages import Message
+from dphil.canbus.codec import Codec
+from dphil.protocol.messages import Message
 
 
 class FrameTap:

@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any, Literal, NoReturn, Protocol
 
-from dphil.roles import ROLES
+from dphil.run.roles import ROLES
 
 _PR_SET_PDEATHSIG = 1
 
@@ -304,11 +304,11 @@ def run_processes(sc: Any, opts: Any, out: Path | None, progress: Any, seed: int
 
     import can
 
-    from dphil.bus import open_bus
+    from dphil.canbus.port import open_bus
     from dphil.cli.role import load_trace
-    from dphil.hil import HilResult, Monitor
+    from dphil.run.hil import HilResult, Monitor
+    from dphil.run.sim import RunResult
     from dphil.scenario import save_scenario
-    from dphil.sim import RunResult
 
     if opts.interface != "socketcan":
         raise ValueError("one process per node needs --interface socketcan (the virtual bus "

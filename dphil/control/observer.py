@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dphil.plant import wrap_pi
+from dphil.model.ship import wrap_pi
 
 
 @dataclass(frozen=True)

@@ -16,10 +16,10 @@ from typing import Any
 
 import can
 
-from dphil.codec import Codec, DecodeResult
-from dphil.mapping import NotCarried
-from dphil.messages import Message, SimAck, SimSync
-from dphil.nodes.base import Node
+from dphil.canbus.codec import Codec, DecodeResult
+from dphil.canbus.mapping import NotCarried
+from dphil.protocol.messages import Message, SimAck, SimSync
+from dphil.protocol.node import Node
 
 #: bounded retry when the kernel's TX queue is full (ENOBUFS): attempts and pause between
 SEND_RETRIES = 20

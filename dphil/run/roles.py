@@ -3,9 +3,12 @@ scenario, which node ID it has, and which CAN IDs it listens to."""
 
 from __future__ import annotations
 
-from dphil.codec import Codec
-from dphil.environment import Environment
-from dphil.messages import (
+from dphil.canbus.codec import Codec
+from dphil.control.triggers import PolicyName, make_policies
+from dphil.model.environment import Environment
+from dphil.nodes.controller import ControllerNode
+from dphil.nodes.plant import PlantNode
+from dphil.protocol.messages import (
     ROLES,
     Command,
     Heartbeat,
@@ -15,11 +18,8 @@ from dphil.messages import (
     SimSync,
     ThrusterFeedback,
 )
-from dphil.nodes.base import Node
-from dphil.nodes.controller import ControllerNode
-from dphil.nodes.plant import PlantNode
+from dphil.protocol.node import Node
 from dphil.scenario import Scenario
-from dphil.triggers import PolicyName, make_policies
 from firmware_sim.ecu import ThrusterEcu
 
 

@@ -9,7 +9,7 @@ from typing import Any
 
 import numpy as np
 
-from dphil.sim import RunResult
+from dphil.run.sim import RunResult
 
 
 def write_json(path: Path, data: Any) -> Path:
@@ -34,7 +34,7 @@ def write_run(res: RunResult, out: Path, plots: bool = True,
         for k, ch, value in res.tx:
             w.writerow([f"{k * dt:.2f}", ch, repr(value)])
     if plots:
-        from dphil.plots import run_figures
+        from dphil.report.plots import run_figures
 
         summary["figures"] = [p.name for p in run_figures(res, out)]
     write_json(out / "summary.json", summary)

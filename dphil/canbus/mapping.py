@@ -1,6 +1,6 @@
 """A user's own DBC as dphil's wire format: a TOML mapping file says which message and signal
 carries each channel, with scaling (docs/mapping.md).  :class:`MappedCodec` is a drop-in for
-:class:`dphil.codec.Codec`, so any role can run against a real bus in the bus's own protocol.
+:class:`dphil.canbus.codec.Codec`, so any role can run against a real bus in the bus's own protocol.
 
 Why a mapping and not a converted DBC: the vendor's DBC stays the single source of the wire
 layout; the mapping only adds what a DBC cannot say (which signal means what in dphil's units)
@@ -24,8 +24,8 @@ from typing import Any, Literal
 import can
 import cantools
 
-from dphil import e2e
-from dphil.codec import (
+from dphil.canbus import e2e
+from dphil.canbus.codec import (
     CodecStats,
     DecodeResult,
     DecodeStatus,
@@ -33,9 +33,9 @@ from dphil.codec import (
     ReceiverCounters,
     _safe_id,
 )
-from dphil.codec import _key_of_msg as _key_of
+from dphil.canbus.codec import _key_of_msg as _key_of
 from dphil.config import ConfigError, from_mapping
-from dphil.messages import (
+from dphil.protocol.messages import (
     CHANNELS,
     THRUSTERS,
     Command,
@@ -264,7 +264,7 @@ def _zero(binding: _Binding) -> Message:
 
 
 class MappedCodec:
-    """Codec (same interface and semantics as :class:`dphil.codec.Codec`) for a user's DBC
+    """Codec (same interface and semantics as :class:`dphil.canbus.codec.Codec`) for a user's DBC
     through a mapping; one instance keeps its sender counters, sender state and receivers."""
 
     def __init__(self, db: Any, mapping: Mapping[str, Any], where: str = "mapping",

@@ -9,7 +9,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from dphil.bus import BusPort
+from dphil.canbus.port import BusPort
 
 
 def lateness_stats(lateness_s: list[float]) -> dict[str, float | int | None]:

@@ -30,7 +30,7 @@ from typing import Any, Literal, Protocol
 
 import can
 
-from dphil.messages import CHANNELS, ROLES
+from dphil.protocol.messages import CHANNELS, ROLES
 
 FaultKind = Literal[
     "drop", "delay", "duplicate", "reorder", "corrupt", "cut", "errorframe", "enobufs"
@@ -65,7 +65,7 @@ class ChannelMap(Protocol):
 
 @lru_cache(maxsize=1)
 def _default_codec() -> Any:
-    from dphil.codec import Codec
+    from dphil.canbus.codec import Codec
 
     return Codec.from_dbc()
 

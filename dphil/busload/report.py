@@ -1,8 +1,8 @@
 """Bus-load reports: terminal table, JSON, self-contained HTML with plots, and run comparison.
 
-Why: the figures of :mod:`dphil.busload` are read by people (table, HTML with load per channel,
-load over time and inter-arrival histograms) and by scripts (JSON); comparing a self-triggered
-run against a periodic one is the point of the exercise, so it has its own table.
+Why: the figures of :mod:`dphil.busload.meter` are read by people (table, HTML with load per
+channel, load over time and inter-arrival histograms) and by scripts (JSON); comparing a
+self-triggered run against a periodic one is the point of the exercise, so it has its own table.
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from dphil.busload import BusLoadReport
+from dphil.busload.meter import BusLoadReport
 
 
 def _f(value: float | None, fmt: str = "{:.2f}") -> str:

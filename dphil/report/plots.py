@@ -10,9 +10,9 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
-from dphil import hysteresis
-from dphil.messages import CHANNELS
-from dphil.sim import RunResult
+from dphil.model import hysteresis
+from dphil.protocol.messages import CHANNELS
+from dphil.run.sim import RunResult
 
 
 def figure1(path: Path, xi: float = 12.0, zeta: float = 0.105, k_p: float = 1.5) -> Path:

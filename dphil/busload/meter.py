@@ -1,8 +1,8 @@
 """Bus-load accounting per CAN ID and logical channel: a python-can Listener and log analysis.
 
 Why: self-triggered control is about sending fewer frames; this engine measures what actually
-crossed the bus, bit-exactly (:mod:`dphil.framebits`), per CAN ID and per DBC channel, from a live
-bus or from candump ``.log``, Vector ``.asc``, ``.blf`` and other python-can logs.
+crossed the bus, bit-exactly (:mod:`dphil.canbus.framebits`), per CAN ID and per DBC channel,
+from a live bus or from candump ``.log``, Vector ``.asc``, ``.blf`` and other python-can logs.
 
 Definitions used in every report:
 
@@ -33,8 +33,8 @@ from typing import Any
 import can
 import numpy as np
 
-from dphil.framebits import BitCounter, Stuffing, message_bits
-from dphil.messages import CHANNELS
+from dphil.canbus.framebits import BitCounter, Stuffing, message_bits
+from dphil.protocol.messages import CHANNELS
 
 DEFAULT_BITRATE = 250_000
 DEFAULT_WINDOWS: tuple[float, ...] = (0.1, 1.0)

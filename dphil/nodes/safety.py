@@ -14,8 +14,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from dphil.messages import CHANNELS, Command, Message
-from dphil.nodes.base import Node
+from dphil.protocol.messages import CHANNELS, Command, Message
+from dphil.protocol.node import Node
 
 #: how often a rate-limited channel gets an intermediate command while ramping
 RAMP_PERIOD_S = 0.1

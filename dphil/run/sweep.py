@@ -4,7 +4,7 @@ epsilon and D of eq. (24) (the same value on all 7 channels) x seeds x optional 
 Why: delta, epsilon and D trade bus load against station keeping; the paper shows one point
 (delta 1, epsilon 0.1, D 0.1).  A sweep shows the whole trade-off and its Pareto front.
 
-Each point is one :func:`dphil.sim.simulate` run, executed by :func:`run_point`, a top-level
+Each point is one :func:`dphil.run.sim.simulate` run, executed by :func:`run_point`, a top-level
 function taking plain data (scenario name or path, override strings, seed, duration) so that it
 pickles to a local process pool or to Dask workers.  Results are sorted by the parameters, so the
 same inputs give the same table whatever the executor and the completion order.
@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from dphil.messages import CHANNELS
+from dphil.protocol.messages import CHANNELS
 
 #: Nominal bit rate for the bus-load estimate, bit/s.
 BITRATE = 250_000.0
@@ -69,8 +69,8 @@ def _sort_key(p: Point) -> tuple:
 def command_frame_bits() -> int:
     """Bits on the wire of one command frame (DBC Cmd_p1: 11-bit ID, 4 data bytes), worst-case
     stuffing."""
-    from dphil.codec import Codec
-    from dphil.framebits import frame_bits
+    from dphil.canbus.codec import Codec
+    from dphil.canbus.framebits import frame_bits
 
     cmsg = Codec.from_dbc().db.get_message_by_name("Cmd_p1")
     return frame_bits(cmsg.frame_id, bytes(cmsg.length), is_extended=cmsg.is_extended_frame,
@@ -87,8 +87,8 @@ def busload_pct(frames: int, duration_s: float, bits_per_frame: int | None = Non
 def run_point(scenario: str, overrides: Sequence[str], seed: int,
               duration_s: float | None = None) -> dict[str, Any]:
     """Run one self-triggered simulation and return its figures as a flat dict of plain values."""
+    from dphil.run.sim import simulate
     from dphil.scenario import load_scenario
-    from dphil.sim import simulate
 
     sc = load_scenario(scenario, list(overrides))
     s = simulate(sc, "self", duration_s=duration_s, seed=seed).summary()
@@ -379,7 +379,7 @@ def sweep_document(scenario: str, rows: Sequence[dict[str, Any]], grid_spec: dic
 
 def write_outputs(out: Path, doc: dict[str, Any], color_by: str = "delta") -> list[Path]:
     """DIR/sweep.csv, sweep.json, sweep.md and pareto.png."""
-    from dphil.output import write_json
+    from dphil.run.output import write_json
 
     out.mkdir(parents=True, exist_ok=True)
     return [write_csv(out / "sweep.csv", doc["points"]),

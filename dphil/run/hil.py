@@ -4,7 +4,7 @@ measured by the bus-load engine on the bus itself.
 
 Transports: python-can ``virtual`` with every node in this process (the default; works on every
 machine), or SocketCAN (vcan0, can0) in this process or with each node its own OS process
-(``processes=True``, see dphil.orchestrator).  Time: lockstep (deterministic, as fast as
+(``processes=True``, see dphil.run.processes).  Time: lockstep (deterministic, as fast as
 possible) or real time (wall clock; lateness of every send is reported).
 """
 
@@ -20,18 +20,18 @@ from typing import Any, Literal
 
 import can
 
-from dphil.bus import BusInfo, BusPort, PortStats, id_filters, open_bus
-from dphil.busload import BusLoadMeter, Names
-from dphil.codec import Codec
-from dphil.faults import FaultyBus, wrap_bus
-from dphil.lockstep import run_inprocess
-from dphil.messages import Heartbeat, NodeId, PositionMeasurement, SimSync
-from dphil.realtime import lateness_stats, run_realtime
+from dphil.busload.meter import BusLoadMeter, Names
+from dphil.canbus.codec import Codec
+from dphil.canbus.faults import FaultyBus, wrap_bus
+from dphil.canbus.port import BusInfo, BusPort, PortStats, id_filters, open_bus
+from dphil.control.triggers import PolicyName
+from dphil.protocol.messages import Heartbeat, NodeId, PositionMeasurement, SimSync
 from dphil.resources import dbc_path
-from dphil.roles import ROLES, accepted_ids, make_node
+from dphil.run.lockstep import run_inprocess
+from dphil.run.realtime import lateness_stats, run_realtime
+from dphil.run.roles import ROLES, accepted_ids, make_node
+from dphil.run.sim import Loop, RunResult, collect_events, collect_traces
 from dphil.scenario import Scenario
-from dphil.sim import Loop, RunResult, collect_events, collect_traces
-from dphil.triggers import PolicyName
 
 Mode = Literal["lockstep", "realtime"]
 
@@ -258,7 +258,7 @@ def _open(opts: HilOptions, channel: str, filters: list[dict[str, Any]] | None
 def run_hil(sc: Scenario, opts: HilOptions, out: Path | None = None,
             progress: Any = None, seed: int | None = None) -> HilResult:
     """Run scenario ``sc`` over a bus; writes ``out/bus.log`` when ``out`` is given."""
-    from dphil.safety import reaches_hardware
+    from dphil.nodes.safety import reaches_hardware
 
     if reaches_hardware(opts.interface, opts.resolved_channel()):
         raise ValueError(
@@ -267,7 +267,7 @@ def run_hil(sc: Scenario, opts: HilOptions, out: Path | None = None,
             f"virtual or vcan*, and attach single roles to real buses with `dphil controller "
             f"--arm`, `dphil ecu`, `dphil plant`")
     if opts.processes:
-        from dphil.orchestrator import run_processes
+        from dphil.run.processes import run_processes
 
         return run_processes(sc, opts, out, progress, seed)
     channel = opts.resolved_channel()

@@ -18,8 +18,8 @@ from __future__ import annotations
 import time
 from collections.abc import Callable, Sequence
 
-from dphil.bus import BusPort
-from dphil.messages import NodeId, SimAck, SimSync
+from dphil.canbus.port import BusPort
+from dphil.protocol.messages import NodeId, SimAck, SimSync
 
 Progress = Callable[[int, int, int], None]
 

@@ -3,7 +3,7 @@ and 3, the figures (Fig. 1, 4a-c, 5, 6, 7) and, when present, the bus load and t
 
 Why: a run directory holds JSON, NumPy and PNG files; a reviewer wants one page that opens
 anywhere (no network, no extra files), so the images are base64 data URIs and the CSS is inline.
-The bus-load section reuses :mod:`dphil.busload_report`'s page body and plot helpers.
+The bus-load section reuses :mod:`dphil.busload.report`'s page body and plot helpers.
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
-from dphil.busload_report import _f, _html_table, _png
+from dphil.busload.report import _f, _html_table, _png
 from dphil.cli.compare import PAPER_TABLE2, PAPER_TABLE3, RUNS, fmt_number
 
 #: Figure file stem prefix -> caption naming the paper's figure.
@@ -65,11 +65,11 @@ def _load_json(path: Path) -> Any:
 
 
 def _figure1_png(fig_dir: Path) -> bytes:
-    """The run's Fig. 1 if it has one, else drawn by :func:`dphil.plots.figure1`."""
+    """The run's Fig. 1 if it has one, else drawn by :func:`dphil.report.plots.figure1`."""
     existing = sorted(fig_dir.glob("fig1*.png"))
     if existing:
         return existing[0].read_bytes()
-    from dphil.plots import figure1
+    from dphil.report.plots import figure1
 
     with tempfile.TemporaryDirectory() as tmp:
         return figure1(Path(tmp) / "fig1.png").read_bytes()
@@ -151,8 +151,8 @@ def figures_section(fig_dir: Path) -> str:
 
 def busload_section(data: dict[str, Any]) -> str:
     """The bus-load report's page body (tables, load per channel) plus the load over time."""
-    from dphil.busload import BusLoadReport
-    from dphil.busload_report import render_html
+    from dphil.busload.meter import BusLoadReport
+    from dphil.busload.report import render_html
 
     page = render_html(BusLoadReport(data), title="Bus load")
     body = page.split("<body>", 1)[1].rsplit("</body>", 1)[0]

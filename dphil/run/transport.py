@@ -3,7 +3,7 @@
 The nodes are the same in every run; the transport is what differs.  :class:`DirectTransport`
 hands messages from node to node inside one process (optionally through the codec's quantiser, so
 that a receiver sees exactly what a CAN frame would carry); the bus transports (python-can virtual
-or SocketCAN) encode frames with the codec and are in dphil.hil.
+or SocketCAN) encode frames with the codec and are in dphil.run.hil.
 """
 
 from __future__ import annotations
@@ -11,8 +11,8 @@ from __future__ import annotations
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Sequence
 
-from dphil.messages import Message
-from dphil.nodes.base import Node
+from dphil.protocol.messages import Message
+from dphil.protocol.node import Node
 
 Tap = Callable[[int, str, Message], None]
 

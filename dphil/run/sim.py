@@ -16,14 +16,14 @@ from typing import Any
 
 import numpy as np
 
-from dphil import metrics
-from dphil.messages import CHANNELS, Message
-from dphil.nodes.base import Node
+from dphil.control.triggers import PolicyName
 from dphil.nodes.controller import ControllerNode
 from dphil.nodes.plant import PlantNode
+from dphil.protocol.messages import CHANNELS, Message
+from dphil.protocol.node import Node
+from dphil.run import metrics
+from dphil.run.transport import DirectTransport, Transport
 from dphil.scenario import Scenario
-from dphil.transport import DirectTransport, Transport
-from dphil.triggers import PolicyName
 from firmware_sim.ecu import ThrusterEcu
 
 Progress = Callable[[int, int, int], None]  # (step, n_steps, frames sent)
@@ -46,7 +46,7 @@ class Loop:
 def build_loop(sc: Scenario, policy: PolicyName, period_s: float | None = None,
                seed: int | None = None) -> Loop:
     """Nodes of scenario ``sc`` with transmission policy ``policy`` on every channel."""
-    from dphil.roles import make_node
+    from dphil.run.roles import make_node
 
     plant = make_node("plant", sc, seed=seed)
     controller = make_node("controller", sc, policy, period_s)
@@ -189,7 +189,7 @@ def simulate(sc: Scenario, trigger: PolicyName = "self", duration_s: float | Non
             tap(k, sender, msg)
 
     if quantize is None:
-        from dphil.codec import Codec
+        from dphil.canbus.codec import Codec
 
         quantize = Codec.from_dbc().quantize  # receivers see exactly what a frame carries
     transport = DirectTransport(loop.nodes, quantize=quantize, tap=count)

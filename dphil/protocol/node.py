@@ -11,7 +11,7 @@ from abc import ABC, abstractmethod
 
 import numpy as np
 
-from dphil.messages import Message
+from dphil.protocol.messages import Message
 
 
 class Node(ABC):

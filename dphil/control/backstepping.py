@@ -13,8 +13,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dphil.plant import rotation, wrap_pi
-from dphil.thrusters import Allocation
+from dphil.model.ship import rotation, wrap_pi
+from dphil.model.thrusters import Allocation
 
 
 @dataclass(frozen=True)

@@ -2,7 +2,7 @@
 
 These are the semantic protocol: the controller, the thruster ECUs and the plant talk in these
 objects.  The wire format (CAN IDs, bit layout, scaling, E2E counter and CRC) lives in
-``dbc/dphil.dbc`` and ``dphil.codec``; a transport either carries these objects directly or
+``dbc/dphil.dbc`` and ``dphil.canbus.codec``; a transport either carries these objects directly or
 encodes them to CAN frames.
 """
 

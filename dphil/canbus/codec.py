@@ -1,7 +1,8 @@
-"""Wire format: dphil.messages dataclasses <-> CAN frames, as defined in ``dbc/dphil.dbc``.
+"""Wire format: dphil.protocol.messages dataclasses <-> CAN frames, as defined in ``dbc/dphil.dbc``.
 
 Why: the nodes talk in engineering units; this module is the one place that maps them to frames.
-Encoding uses cantools' strict mode and adds the E2E alive counter and CRC (:mod:`dphil.e2e`).
+Encoding uses cantools' strict mode and adds the E2E alive counter and CRC
+(:mod:`dphil.canbus.e2e`).
 Decoding never raises: every frame gives a :class:`DecodeResult` whose status says whether its
 value may be applied, and every status is counted in :attr:`Codec.stats`.
 
@@ -23,8 +24,8 @@ import can
 import cantools
 from cantools.database.errors import EncodeError as _CantoolsEncodeError
 
-from dphil import e2e
-from dphil.messages import (
+from dphil.canbus import e2e
+from dphil.protocol.messages import (
     CHANNELS,
     Command,
     Heartbeat,
