@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from dphil.busload.report import _f, _html_table, _png
-from dphil.cli.compare import PAPER_TABLE2, PAPER_TABLE3, RUNS, fmt_number
+from dphil.report.paper import PAPER_TABLE2, PAPER_TABLE3, RUNS, fmt_number
 
 #: Figure file stem prefix -> caption naming the paper's figure.
 CAPTIONS: dict[str, str] = {

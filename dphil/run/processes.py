@@ -305,9 +305,10 @@ def run_processes(sc: Any, opts: Any, out: Path | None, progress: Any, seed: int
     import can
 
     from dphil.canbus.port import open_bus
-    from dphil.cli.role import load_trace
-    from dphil.run.hil import HilResult, Monitor
+    from dphil.run.hilresult import HilResult
+    from dphil.run.monitor import Monitor
     from dphil.run.sim import RunResult
+    from dphil.run.traces import load_trace
     from dphil.scenario import save_scenario
 
     if opts.interface != "socketcan":

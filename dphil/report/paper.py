@@ -1,0 +1,73 @@
+"""The paper's published figures (Table 2 and Table 3 of Section 5) and the comparison of a
+``dphil compare`` run against them: one place for the numbers we measure ourselves against."""
+
+from __future__ import annotations
+
+from typing import Any
+
+#: The paper's Table 2 (proposed algorithm) and Table 3, for the side-by-side table.
+PAPER_TABLE2 = {
+    "mae": {"x_m": 1.4060, "y_m": 1.5334, "psi_deg": 3.8737},
+    "mai": {"tau_u_N": 1.8633e4, "tau_v_N": 3.9821e4, "tau_r_Nm": 8.6220e5},
+    "mtv": {"tau_u_N": 36.7429, "tau_v_N": 52.7663, "tau_r_Nm": 1435.8208},
+}
+PAPER_TABLE3 = {
+    "p1": (269, 1.29, 1.00), "p2": (279, 1.48, 1.00), "p3": (178, 4.08, 1.00),
+    "p4": (185, 4.78, 1.00), "p5": (272, 3.21, 1.00), "p6": (209, 2.32, 1.01),
+    "beta6": (252, 2.64, 1.00),
+}
+RUNS = ("self", "periodic", "periodic-matched", "event")
+
+
+
+def fmt_number(x: float | None) -> str:
+    """Compact number as in the paper's tables."""
+    if x is None:
+        return "-"
+    if abs(x) >= 1e4:
+        return f"{x:.4g}"
+    return f"{x:.4f}" if abs(x) < 10 else f"{x:.2f}"
+
+
+def markdown(summaries: dict[str, dict[str, Any]]) -> str:
+    """The comparison as Markdown tables."""
+    lines = ["# Self-triggered against baselines", ""]
+    s0 = summaries["self"]
+    lines.append(f"Scenario `{s0['scenario']}`, seed {s0['seed']}, {s0['duration_s']:.0f} s "
+                 f"simulated. The paper's values are for its own (unpublished) thruster layout "
+                 f"and gains; see docs/paper-notes.md.")
+    lines.append("")
+    lines.append("## Table 2: performance")
+    lines.append("")
+    head = "| index | item | paper (proposed) | " + " | ".join(RUNS) + " |"
+    lines += [head, "|" + "---|" * (3 + len(RUNS))]
+    for idx in ("mae", "mai", "mtv"):
+        for item, pv in PAPER_TABLE2[idx].items():
+            vals = [fmt_number(summaries[r]["metrics"][idx][item]) for r in RUNS]
+            row = " | ".join(vals)
+            lines.append(f"| {idx.upper()} | {item} | {fmt_number(pv)} | {row} |")
+    lines.append("")
+    lines.append("## Table 3: communication (TC, TTI_max s, TTI_min s)")
+    lines.append("")
+    lines += ["| channel | paper | " + " | ".join(RUNS) + " |", "|" + "---|" * (2 + len(RUNS))]
+    for ch, (tc, tmax, tmin) in PAPER_TABLE3.items():
+        row = [f"{tc} / {tmax:.2f} / {tmin:.2f}"]
+        for r in RUNS:
+            c = next(c for c in summaries[r]["channels"] if c["name"] == ch)
+            row.append(f"{c['tc']} / {fmt_number(c['tti_max_s'])} / {fmt_number(c['tti_min_s'])}")
+        lines.append(f"| {ch} | " + " | ".join(row) + " |")
+    tot = [str(summaries[r]["total_transmissions"]) for r in RUNS]
+    paper_total = sum(v[0] for v in PAPER_TABLE3.values())
+    lines.append(f"| total | {paper_total} | " + " | ".join(tot) + " |")
+    lines.append("")
+    lines.append("## Station keeping over the last 100 s")
+    lines.append("")
+    lines += ["| run | RMS position m | RMS heading deg | period s |", "|---|---|---|---|"]
+    for r in RUNS:
+        sk = summaries[r]["metrics"]["station_keeping"]
+        lines.append(f"| {r} | {sk['rms_position_m']:.3f} | {sk['rms_heading_deg']:.3f} | "
+                     f"{fmt_number(summaries[r].get('period_s'))} |")
+    ratio = summaries["periodic"]["total_transmissions"] / max(1, s0["total_transmissions"])
+    lines += ["", f"Periodic (every step) sends {ratio:.0f}x as many command frames as the "
+                  f"self-triggered scheme.", ""]
+    return "\n".join(lines)

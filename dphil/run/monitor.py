@@ -1,0 +1,100 @@
+"""The bus monitor of a HIL run: logs every frame (candump format) and measures the bus load on
+the bus itself, on sim time in lockstep."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from types import SimpleNamespace
+
+import can
+
+from dphil.busload.meter import BusLoadMeter, Names
+from dphil.canbus.codec import Codec
+from dphil.canbus.port import BusPort, PortStats
+from dphil.protocol.messages import Heartbeat, NodeId, PositionMeasurement, SimSync
+from dphil.resources import dbc_path
+
+
+class Monitor(can.Listener):
+    """Logs every frame on the bus (candump format) and feeds the bus-load meter.
+
+    In lockstep runs (``dt_s`` given) frames are stamped with sim time, taken from the plant's
+    SimSync frames, so that the log and the load figures are on the simulated time axis
+    whatever the wall-clock speed: a frame sent in step k gets t_k.  The plant sends its
+    step-k frames just before SimSync(k); they are held until that sync arrives.
+    """
+
+    def __init__(self, log_path: Path | None, channel: str, bitrate: int, stuffing: str,
+                 dt_s: float | None = None) -> None:
+        self.meter = BusLoadMeter(bitrate=bitrate, stuffing=stuffing,
+                                  names=Names.from_dbc(dbc_path()))
+        self.writer = can.CanutilsLogWriter(log_path, channel=channel) if log_path else None
+        self.frames = 0
+        self.dt = dt_s
+        codec = Codec.from_dbc()
+        self._sync_id = codec.ids_of(SimSync)[0]
+        self._plant_ids = set(codec.ids_of(PositionMeasurement)) | set(
+            codec.ids_of(Heartbeat, int(NodeId.PLANT)))
+        self._step = 0
+        self._held: list[can.Message] = []
+
+    def on_message_received(self, msg: can.Message) -> None:
+        if self.dt is None:
+            self._emit(msg)
+            return
+        arb = msg.arbitration_id
+        if arb == self._sync_id and len(msg.data) >= 4 and not msg.is_error_frame:
+            self._step = int.from_bytes(bytes(msg.data[:4]), "little")
+            held, self._held = self._held, []
+            for m in (*held, msg):
+                m.timestamp = self._step * self.dt
+                self._emit(m)
+        elif arb in self._plant_ids:
+            self._held.append(msg)
+        else:
+            msg.timestamp = self._step * self.dt
+            self._emit(msg)
+
+    def _emit(self, msg: can.Message) -> None:
+        self.frames += 1
+        self.meter.on_message_received(msg)
+        if self.writer is not None:
+            self.writer.on_message_received(msg)
+
+    def on_error(self, exc: Exception) -> None:  # never let the notifier thread die
+        self.meter.on_error(exc)
+
+    def stop(self) -> None:
+        for m in self._held:  # plant frames after the last sync: the step after it
+            if self.dt is not None:
+                m.timestamp = (self._step + 1) * self.dt
+            self._emit(m)
+        self._held = []
+        if self.writer is not None:
+            self.writer.stop()
+
+
+class _MonitorPort(BusPort):
+    """The monitor's socket as a port without a node: every frame goes to the monitor."""
+
+    def __init__(self, bus: can.BusABC, monitor: Monitor) -> None:
+        self.bus = bus
+        self.monitor = monitor
+        self.node = SimpleNamespace(name="monitor")  # type: ignore[assignment]
+        self.accept = None
+        self.received = 0
+        self.sent_ids = []
+        self.stats = PortStats()
+
+    def dispatch(self, frame: can.Message) -> None:
+        self.received += 1
+        self.monitor.on_message_received(frame)
+
+
+def frames_from_log(path: Path, ids: set[int] | None = None) -> list[tuple[float, int, bytes]]:
+    """(timestamp, CAN ID, payload) of the frames in a candump log, optionally only ``ids``."""
+    return [
+        (msg.timestamp, msg.arbitration_id, bytes(msg.data))
+        for msg in can.CanutilsLogReader(str(path))
+        if ids is None or msg.arbitration_id in ids
+    ]
