@@ -14,11 +14,13 @@ import typing
 from collections.abc import Mapping
 from typing import Any, TypeVar
 
+from dphil.errors import ConfigError
+
+__all__ = ["ConfigError", "apply_override", "from_mapping", "parse_override", "to_dict"]
+
 T = TypeVar("T")
 
 
-class ConfigError(ValueError):
-    """A scenario value or key is wrong; the message names the file and the dotted key."""
 
 
 def _type_name(tp: Any) -> str:

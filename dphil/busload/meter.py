@@ -34,6 +34,7 @@ import can
 import numpy as np
 
 from dphil.canbus.framebits import BitCounter, Stuffing, message_bits
+from dphil.errors import DbcError, LogFormatError
 from dphil.protocol.messages import CHANNELS
 
 DEFAULT_BITRATE = 250_000
@@ -74,7 +75,7 @@ class Names:
         except FileNotFoundError:
             raise FileNotFoundError(f"DBC file not found: {path}") from None
         except Exception as exc:
-            raise ValueError(f"{path}: not a valid DBC: {exc}") from exc
+            raise DbcError(f"{path}: not a valid DBC: {exc}") from exc
         infos = {}
         for msg in db.messages:
             attrs = msg.dbc.attributes if msg.dbc else {}
@@ -543,7 +544,7 @@ def read_with_python_can(path: str | Path, meter: BusLoadMeter) -> int:
     try:
         reader = can.LogReader(str(path))
     except Exception as exc:
-        raise ValueError(f"{path}: cannot open as a CAN log: {exc}") from exc
+        raise LogFormatError(f"{path}: cannot open as a CAN log: {exc}") from exc
     try:
         for msg in reader:
             try:

@@ -25,6 +25,7 @@ import cantools
 from cantools.database.errors import EncodeError as _CantoolsEncodeError
 
 from dphil.canbus import e2e
+from dphil.errors import DbcError, EncodeError
 from dphil.protocol.messages import (
     CHANNELS,
     Command,
@@ -42,8 +43,6 @@ from dphil.resources import dbc_path
 _NMT_VALUES = frozenset(int(s) for s in NmtState)
 
 
-class EncodeError(ValueError):
-    """A message that cannot be put on the wire (unknown channel/node, value out of range)."""
 
 
 class DecodeStatus(Enum):
@@ -223,7 +222,7 @@ def _node_from_name(name: str) -> NodeId:
     try:
         return NodeId[name.upper()]
     except KeyError:
-        raise ValueError(f"DBC channel names unknown node {name!r}") from None
+        raise DbcError(f"DBC channel names unknown node {name!r}") from None
 
 
 def _bind(cmsg: Any) -> tuple[type, dict[str, Any], dict[str, str]] | None:
@@ -291,7 +290,7 @@ class Codec:
         except FileNotFoundError:
             raise
         except Exception as exc:
-            raise ValueError(f"{path}: not a valid DBC: {exc}") from exc
+            raise DbcError(f"{path}: not a valid DBC: {exc}") from exc
         return cls(db, **kwargs)
 
     # --- lookup ---------------------------------------------------------------------------

@@ -30,6 +30,7 @@ from typing import Any, Literal, Protocol
 
 import can
 
+from dphil.errors import FaultSpecError
 from dphil.protocol.messages import CHANNELS, ROLES
 
 FaultKind = Literal[
@@ -51,8 +52,6 @@ ERROR_FRAME_DATA = bytes([0, 0, 0x04, 0, 0, 0, 0, 0])
 ErrorFrameMode = Literal["auto", "tx", "rx"]
 
 
-class FaultSpecError(ValueError):
-    """A fault string that cannot be parsed; the message names the string and what is wrong."""
 
 
 class ChannelMap(Protocol):

@@ -67,6 +67,7 @@ def run(args: argparse.Namespace) -> int:
     """Run the HIL loop and write its outputs."""
     from dphil.busload.report import format_table, to_json
     from dphil.cli.progress import progress_bar
+    from dphil.errors import SafetyError
     from dphil.run.hil import HilOptions, run_hil
     from dphil.run.output import write_json, write_run
 
@@ -78,14 +79,6 @@ def run(args: argparse.Namespace) -> int:
         if args.fault_seed is not None:
             faults = replace(faults, seed=args.fault_seed)
         sc = replace(sc, faults=faults)
-    from dphil.nodes.safety import reaches_hardware
-
-    if reaches_hardware(args.interface, args.channel or "vcan0"):
-        print(f"dphil hil: {args.channel} can reach real thrusters and every node of dphil hil "
-              "is simulated; use virtual or a vcan* interface, and attach single roles to a "
-              "real bus with `dphil controller --arm` / `dphil ecu` / `dphil plant`",
-              file=sys.stderr)
-        return 2
     if args.processes and args.interface == "virtual":
         print("dphil hil: --processes needs a bus that crosses processes "
               "(--interface socketcan); python-can's virtual bus works within one process",
@@ -110,8 +103,10 @@ def run(args: argparse.Namespace) -> int:
     update, close = progress_bar(sc.run.dt_s, enabled=not quiet, desc="hil")
     try:
         res = run_hil(sc, opts, out, update)
+    except SafetyError as exc:
+        print(f"dphil hil: {exc}", file=sys.stderr)
+        return 2
     except Exception as exc:  # a node died or timed out: say which, exit non-zero
-        close()
         print(f"dphil hil: {exc}", file=sys.stderr)
         return 1
     finally:

@@ -6,6 +6,8 @@ import argparse
 import importlib
 import sys
 
+from dphil.errors import DphilError, UsageError
+
 #: Subcommand modules under dphil.cli; each defines ``register(subparsers)`` which adds its
 #: parser and sets ``func`` to a callable taking the parsed args and returning an exit code.
 SUBCOMMANDS: tuple[str, ...] = (
@@ -38,7 +40,14 @@ def main(argv: list[str] | None = None) -> int:
     if not getattr(args, "func", None):
         parser.print_help()
         return 2
-    return int(args.func(args) or 0)
+    try:
+        return int(args.func(args) or 0)
+    except UsageError as exc:  # what the user gave is wrong: one line, no traceback
+        print(f"dphil {args.command}: {exc}", file=sys.stderr)
+        return 2
+    except DphilError as exc:  # the run failed
+        print(f"dphil {args.command}: {exc}", file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":

@@ -23,6 +23,7 @@ import can
 from dphil.canbus.codec import Codec
 from dphil.canbus.faults import FaultyBus, wrap_bus
 from dphil.canbus.port import BusInfo, BusPort, id_filters, open_bus
+from dphil.errors import SafetyError
 from dphil.run.hilresult import HilOptions, HilResult, Mode, fault_summary, reconcile
 from dphil.run.lockstep import run_inprocess
 from dphil.run.monitor import Monitor, _MonitorPort, frames_from_log
@@ -50,7 +51,7 @@ def run_hil(sc: Scenario, opts: HilOptions, out: Path | None = None,
     from dphil.nodes.safety import reaches_hardware
 
     if reaches_hardware(opts.interface, opts.resolved_channel()):
-        raise ValueError(
+        raise SafetyError(
             f"dphil hil simulates every node and would transmit commands, feedback and position "
             f"on {opts.interface} {opts.channel}, a bus that can reach real thrusters; use it on "
             f"virtual or vcan*, and attach single roles to real buses with `dphil controller "

@@ -19,12 +19,13 @@ import time
 from collections.abc import Callable, Sequence
 
 from dphil.canbus.port import BusPort
+from dphil.errors import RunError
 from dphil.protocol.messages import NodeId, SimAck, SimSync
 
 Progress = Callable[[int, int, int], None]
 
 
-class LockstepTimeout(RuntimeError):
+class LockstepTimeout(RunError):
     """A node waited too long for the frame that lets it take its next step."""
 
 

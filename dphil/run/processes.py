@@ -22,12 +22,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any, Literal, NoReturn, Protocol
 
+from dphil.errors import RunError
 from dphil.run.roles import ROLES
 
 _PR_SET_PDEATHSIG = 1
 
 
-class NodeFailure(RuntimeError):
+class NodeFailure(RunError):
     """A node process exited with an error or was killed."""
 
     def __init__(self, role: str, returncode: int, stderr_tail: str) -> None:
