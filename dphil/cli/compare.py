@@ -31,7 +31,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     """Run the four policies and write the comparison."""
     from dphil.cli.progress import progress_bar
-    from dphil.run.output import write_json, write_run
+    from dphil.report.output import write_json, write_run
     from dphil.run.sim import matched_period, simulate
 
     sc = scenario_or_report(args, "compare")

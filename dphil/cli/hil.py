@@ -68,8 +68,8 @@ def run(args: argparse.Namespace) -> int:
     from dphil.busload.report import format_table, to_json
     from dphil.cli.progress import progress_bar
     from dphil.errors import SafetyError
+    from dphil.report.output import write_json, write_run
     from dphil.run.hil import HilOptions, run_hil
-    from dphil.run.output import write_json, write_run
 
     sc = scenario_or_report(args, "hil")
     if sc is None:

@@ -57,7 +57,7 @@ def print_summary(summary: dict, file=None) -> None:
 def run(args: argparse.Namespace) -> int:
     """Run the simulation and write its outputs."""
     from dphil.cli.progress import progress_bar
-    from dphil.run.output import write_run
+    from dphil.report.output import write_run
     from dphil.run.sim import simulate
 
     sc = scenario_or_report(args, "simulate")

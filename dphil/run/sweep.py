@@ -379,7 +379,7 @@ def sweep_document(scenario: str, rows: Sequence[dict[str, Any]], grid_spec: dic
 
 def write_outputs(out: Path, doc: dict[str, Any], color_by: str = "delta") -> list[Path]:
     """DIR/sweep.csv, sweep.json, sweep.md and pareto.png."""
-    from dphil.run.output import write_json
+    from dphil.jsonio import write_json
 
     out.mkdir(parents=True, exist_ok=True)
     return [write_csv(out / "sweep.csv", doc["points"]),

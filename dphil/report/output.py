@@ -3,19 +3,15 @@
 from __future__ import annotations
 
 import csv
-import json
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from dphil.jsonio import write_json
 from dphil.run.sim import RunResult
 
-
-def write_json(path: Path, data: Any) -> Path:
-    """Write ``data`` as indented JSON."""
-    path.write_text(json.dumps(data, indent=2, sort_keys=False) + "\n")
-    return path
+__all__ = ["write_json", "write_run"]
 
 
 def write_run(res: RunResult, out: Path, plots: bool = True,
