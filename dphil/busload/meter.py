@@ -77,7 +77,7 @@ class Names:
         except Exception as exc:
             raise DbcError(f"{path}: not a valid DBC: {exc}") from exc
         infos = {}
-        for msg in db.messages:
+        for msg in getattr(db, "messages", []):  # a diagnostics (CDD) database has none
             attrs = msg.dbc.attributes if msg.dbc else {}
             channel = attrs.get("Channel")
             sim = attrs.get("SimOnly")
@@ -318,13 +318,13 @@ class BusLoadMeter(can.Listener):
         ids.sort(key=lambda r: (r["extended"], r["arbitration_id"]))
         channels = []
         for ch in per_channel.values():
-            sel = np.isin(
+            mask = np.isin(
                 keys, [i for i, inf in enumerate(infos) if inf[2].channel == ch["channel"]]
             )
-            t = ts[sel]
+            t = ts[mask]
             ch["frames_per_s"] = _rate(ch["frames"], duration)
             ch["load_pct"] = self._load(ch["bits"], duration)
-            ch["peak"] = {_wkey(w): self._peak(t, bits[sel], w)["load_pct"] for w in self.windows}
+            ch["peak"] = {_wkey(w): self._peak(t, bits[mask], w)["load_pct"] for w in self.windows}
             ch["peak_load_pct"] = ch["peak"][_wkey(self.windows[0])]
             ch["interval_s"] = _interval_stats(np.diff(t))
             if ch["channel"] in CHANNELS:

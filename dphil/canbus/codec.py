@@ -412,7 +412,7 @@ class Codec:
             data = bytearray(spec.cmsg.encode(values, strict=True))
         except (_CantoolsEncodeError, OverflowError, ValueError, TypeError) as exc:
             raise EncodeError(f"{spec.name}: {exc}") from exc
-        if data_id is not None:
+        if data_id is not None and counter is not None:
             e2e.protect(data_id, data, counter.next())
         return can.Message(
             timestamp=timestamp,

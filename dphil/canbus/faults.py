@@ -448,7 +448,8 @@ class FaultyBus(can.BusABC):
         self._reorder: dict[int, tuple[float, can.Message, int]] = {}  # arb -> (t, frame, n)
         self._rx: deque[can.Message] = deque()
         self._sent: list[can.Message] | None = [] if track_sent else None
-        super().__init__(channel=getattr(inner, "channel", None), can_filters=None, **kwargs)
+        super().__init__(channel=getattr(inner, "channel", None) or "", can_filters=None,
+                         **kwargs)
         self.inner = inner
         self.channel_info = f"faulty {role} on {getattr(inner, 'channel_info', inner)}"
         if can_filters is not None:

@@ -255,12 +255,12 @@ def _int_key(text: str, where: str) -> int:
 
 def _zero(binding: _Binding) -> Message:
     """dphil's neutral message of a binding: the initial sender state of shared messages."""
-    defaults = {Command: {"value": 0.0},
+    defaults: dict[type, dict[str, Any]] = {Command: {"value": 0.0},
                 ThrusterFeedback: {"pitch_ratio": 0.0, "thrust_n": 0.0, "bearing_deg": 0.0,
                                    "status": _READY},
                 PositionMeasurement: {"x_m": 0.0, "y_m": 0.0, "psi_deg": 0.0},
-                Heartbeat: {"state": _OPERATIONAL}}[binding.cls]
-    return binding.cls(**{**defaults, **binding.const})
+                Heartbeat: {"state": _OPERATIONAL}}
+    return binding.cls(**{**defaults[binding.cls], **binding.const})
 
 
 class MappedCodec:
@@ -319,35 +319,36 @@ class MappedCodec:
                        [("value", t, kind, f"commands.{ch}")])
         for n, table in self._tables(mapping, "feedback", tuple(str(n) for n in THRUSTERS)):
             key = f"feedback.{n}"
-            t = from_mapping(FeedbackTable, table, f"{w}: {key}")
+            fb = from_mapping(FeedbackTable, table, f"{w}: {key}")
             parts: list[tuple[str, Any, int, str]] = [
-                ("pitch_ratio", t.pitch, _PITCH, f"{key}.pitch"),
-                ("thrust_n", t.thrust, _SCALAR, f"{key}.thrust")]
+                ("pitch_ratio", fb.pitch, _PITCH, f"{key}.pitch"),
+                ("thrust_n", fb.thrust, _SCALAR, f"{key}.thrust")]
             const: dict[str, Any] = {"thruster": int(n)}
-            if t.bearing is not None:
-                parts.append(("bearing_deg", t.bearing, _BEARING, f"{key}.bearing"))
+            if fb.bearing is not None:
+                parts.append(("bearing_deg", fb.bearing, _BEARING, f"{key}.bearing"))
             else:
                 const["bearing_deg"] = 0.0
-            if t.status is not None:
-                parts.append(("status", t.status, _STATUS, f"{key}.status"))
+            if fb.status is not None:
+                parts.append(("status", fb.status, _STATUS, f"{key}.status"))
             else:
                 const["status"] = _READY
-            self._bind(t, ThrusterFeedback, int(n), f"fb{n}", key, const, parts)
+            self._bind(fb, ThrusterFeedback, int(n), f"fb{n}", key, const, parts)
         if "position" in mapping:
             table = mapping["position"]
             if not isinstance(table, Mapping):
                 raise ConfigError(f"{w}: position: expected a table, got {table!r}")
-            t = from_mapping(PositionTable, table, f"{w}: position")
-            self._bind(t, PositionMeasurement, None, "pos", "position", {},
-                       [("x_m", t.x, _SCALAR, "position.x"), ("y_m", t.y, _SCALAR, "position.y"),
-                        ("psi_deg", t.psi, _HEADING, "position.psi")])
+            pos = from_mapping(PositionTable, table, f"{w}: position")
+            self._bind(pos, PositionMeasurement, None, "pos", "position", {},
+                       [("x_m", pos.x, _SCALAR, "position.x"),
+                        ("y_m", pos.y, _SCALAR, "position.y"),
+                        ("psi_deg", pos.psi, _HEADING, "position.psi")])
         for node, table in self._tables(mapping, "heartbeat", HEARTBEAT_NODES):
             key = f"heartbeat.{node}"
-            t = from_mapping(HeartbeatTable, table, f"{w}: {key}")
+            hb = from_mapping(HeartbeatTable, table, f"{w}: {key}")
             nid = int(NodeId[node.upper()])
-            parts = [] if t.state is None else [("state", t.state, _STATE, f"{key}.state")]
+            parts = [] if hb.state is None else [("state", hb.state, _STATE, f"{key}.state")]
             const = {"node": nid} if parts else {"node": nid, "state": _OPERATIONAL}
-            self._bind(t, Heartbeat, nid, f"hb_{node}", key, const, parts)
+            self._bind(hb, Heartbeat, nid, f"hb_{node}", key, const, parts)
         e2e_tables = mapping.get("e2e", {})
         if not isinstance(e2e_tables, Mapping):
             raise ConfigError(f"{w}: e2e: expected a table of messages, got {e2e_tables!r}")

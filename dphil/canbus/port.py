@@ -154,7 +154,7 @@ class BusPort:
                 self.sync.append(msg)
             elif isinstance(msg, SimAck):
                 self.acks.append(msg)
-            else:
+            elif msg is not None:
                 self.node.handle(msg)
         return res
 

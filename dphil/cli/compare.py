@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from dphil.cli.common import add_output_args, add_scenario_args, scenario_or_report
+from dphil.control.triggers import policy_name
 from dphil.report.paper import RUNS, markdown
 
 
@@ -44,7 +45,7 @@ def run(args: argparse.Namespace) -> int:
         update, close = progress_bar(sc.run.dt_s, enabled=not (args.quiet or args.json),
                                      desc=trig)
         try:
-            res = simulate(sc, trig, progress=update,
+            res = simulate(sc, policy_name(trig), progress=update,
                            period_s=period if trig == "periodic-matched" else None)
         finally:
             close()

@@ -18,6 +18,7 @@ from typing import Any
 
 from dphil.cli.common import add_scenario_args, scenario_from_args
 from dphil.config import ConfigError
+from dphil.control.triggers import policy_name
 from dphil.run.traces import save_trace
 
 EXIT_OK, EXIT_ERROR, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
@@ -81,7 +82,7 @@ def run_role(role: str, args: argparse.Namespace, arm_needed: bool = False) -> i
     try:
         sc = scenario_from_args(args)
         codec = make_codec(args)
-        trigger = getattr(args, "trigger", "self")
+        trigger = policy_name(getattr(args, "trigger", "self"))
         node = make_node(role, sc, trigger, getattr(args, "period", None))
     except (ConfigError, ValueError, FileNotFoundError) as exc:
         print(f"dphil {role}: {exc}", file=sys.stderr)
@@ -126,7 +127,7 @@ def run_role(role: str, args: argparse.Namespace, arm_needed: bool = False) -> i
         node = GatedController(node, gate, sc.run.dt_s, clock)  # type: ignore[assignment]
     port = BusPort(node, bus, codec, accept, outgoing=gate.filter if gate else None)
     n, dt = sc.run.n_steps, sc.run.dt_s
-    node.start(n)  # type: ignore[attr-defined]
+    node.start(n)
     interrupted = False
 
     def on_term(signum: int, frame: Any) -> None:
@@ -155,7 +156,7 @@ def run_role(role: str, args: argparse.Namespace, arm_needed: bool = False) -> i
             t0 = time.monotonic() + (start - time.time())
             run_realtime(port, n, dt, t0)
         if role == "plant":
-            node.finish(n)  # type: ignore[attr-defined]
+            node.finish(n)
     except KeyboardInterrupt:
         interrupted = True
         rc = EXIT_INTERRUPTED

@@ -6,6 +6,7 @@ import argparse
 import json
 import sys
 from pathlib import Path
+from typing import Any, TextIO
 
 from dphil.cli.common import add_output_args, add_scenario_args, scenario_or_report
 
@@ -35,7 +36,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-def print_summary(summary: dict, file=None) -> None:
+def print_summary(summary: dict[str, Any], file: TextIO | None = None) -> None:
     """Human-readable key figures of a run."""
     file = file or sys.stdout
     m = summary["metrics"]

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
-from typing import Literal
+from typing import Literal, get_args
 
 PolicyName = Literal["self", "periodic", "periodic-matched", "event"]
 
@@ -129,6 +129,17 @@ class EventTriggered(TransmissionPolicy):
 
     def force(self) -> None:
         self.started = False
+
+
+POLICY_NAMES: tuple[PolicyName, ...] = get_args(PolicyName)
+
+
+def policy_name(text: str) -> PolicyName:
+    """``text`` as a :data:`PolicyName`, or a ``ValueError`` naming the allowed ones."""
+    for name in POLICY_NAMES:
+        if text == name:
+            return name
+    raise ValueError(f"unknown trigger policy {text!r} ({', '.join(POLICY_NAMES)})")
 
 
 def make_policies(name: PolicyName, p: TriggerParams,

@@ -1,5 +1,7 @@
 """The node interface: messages in through ``handle``, work and messages out in ``step``.
 
+The contract (as python-can's ``Listener``): ``start(n_steps)`` once, then per step
+``handle`` for each received message and ``step(k)``, then ``finish(n_steps)`` once.
 A node never touches a bus or a clock.  A runner calls ``step(k)`` once per sim step (lockstep
 or wall clock) and a transport delivers what other nodes sent to ``handle``; so the same node
 runs in the in-process simulation, on the virtual bus, on vcan and against real hardware.
@@ -27,6 +29,14 @@ class Node(ABC):
     def event(self, k: int, text: str) -> None:
         """Record a detection or reaction at step ``k`` for the report's timeline."""
         self.events.append((k, text))
+
+    def start(self, n_steps: int) -> None:
+        """Get ready for a run of ``n_steps`` steps (allocate traces); called once, first."""
+        return None
+
+    def finish(self, n_steps: int) -> None:
+        """Complete the traces after the last step; called once, last."""
+        return None
 
     @abstractmethod
     def handle(self, msg: Message) -> None:

@@ -21,8 +21,9 @@ def write_run(res: RunResult, out: Path, plots: bool = True,
     summary = res.summary()
     if extra:
         summary.update(extra)
-    np.savez_compressed(out / "timeseries.npz", t_s=res.time_s,
-                        **{k.replace(".", "__"): v for k, v in res.traces.items()})
+    arrays: dict[str, Any] = {"t_s": res.time_s}
+    arrays.update({k.replace(".", "__"): v for k, v in res.traces.items()})
+    np.savez_compressed(out / "timeseries.npz", **arrays)
     with open(out / "transmissions.csv", "w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(["t_s", "channel", "value"])

@@ -44,8 +44,7 @@ def markdown(summaries: dict[str, dict[str, Any]]) -> str:
     for idx in ("mae", "mai", "mtv"):
         for item, pv in PAPER_TABLE2[idx].items():
             vals = [fmt_number(summaries[r]["metrics"][idx][item]) for r in RUNS]
-            row = " | ".join(vals)
-            lines.append(f"| {idx.upper()} | {item} | {fmt_number(pv)} | {row} |")
+            lines.append(f"| {idx.upper()} | {item} | {fmt_number(pv)} | {' | '.join(vals)} |")
     lines.append("")
     lines.append("## Table 3: communication (TC, TTI_max s, TTI_min s)")
     lines.append("")

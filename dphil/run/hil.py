@@ -24,6 +24,8 @@ from dphil.canbus.codec import Codec
 from dphil.canbus.faults import FaultyBus, wrap_bus
 from dphil.canbus.port import BusInfo, BusPort, id_filters, open_bus
 from dphil.errors import SafetyError
+from dphil.nodes.controller import ControllerNode
+from dphil.nodes.plant import PlantNode
 from dphil.run.hilresult import HilOptions, HilResult, Mode, fault_summary, reconcile
 from dphil.run.lockstep import run_inprocess
 from dphil.run.monitor import Monitor, _MonitorPort, frames_from_log
@@ -31,6 +33,7 @@ from dphil.run.realtime import lateness_stats, run_realtime
 from dphil.run.roles import ROLES, accepted_ids, make_node
 from dphil.run.sim import Loop, RunResult, collect_events, collect_traces
 from dphil.scenario import Scenario
+from firmware_sim.ecu import ThrusterEcu
 
 
 def _open(opts: HilOptions, channel: str, filters: list[dict[str, Any]] | None
@@ -83,7 +86,7 @@ def run_hil(sc: Scenario, opts: HilOptions, out: Path | None = None,
                                clock, codec=codec, track_sent=opts.mode == "lockstep")
             ports.append(BusPort(node, bus, codec, accept))
         for p in ports:
-            p.node.start(n)  # type: ignore[attr-defined]
+            p.node.start(n)
         t0 = time.perf_counter()
         if opts.mode == "lockstep":
             run_inprocess(ports, n, dt, _MonitorPort(mon_bus, monitor), progress,
@@ -97,7 +100,9 @@ def run_hil(sc: Scenario, opts: HilOptions, out: Path | None = None,
             p.bus.shutdown()
         mon_bus.shutdown()
         monitor.stop()
-    loop = Loop(ports[0].node, ports[1].node, [p.node for p in ports[2:]])  # type: ignore[arg-type]
+    plant, controller = ports[0].node, ports[1].node
+    assert isinstance(plant, PlantNode) and isinstance(controller, ControllerNode)
+    loop = Loop(plant, controller, [p.node for p in ports[2:] if isinstance(p.node, ThrusterEcu)])
     loop.plant.finish(n)
     res = RunResult(sc, opts.trigger, sc.run.seed if seed is None else seed, n, wall,
                     collect_traces(loop), loop.controller.tx,

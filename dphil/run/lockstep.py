@@ -140,8 +140,11 @@ def run_master(port: BusPort, followers: Sequence[int], n_steps: int, dt_s: floa
         if progress is not None and k % every == 0:
             progress(k, n_steps, port.stats.sent)
     # wait for the last step's acks so that every frame of the run is on the bus
-    _wait_for(port, lambda: (collect(), expected <= acked.get(n_steps - 1, set()))[1],
-              timeout_s, f"ack of step {n_steps - 1}")
+    def last_acked() -> bool:
+        collect()
+        return expected <= acked.get(n_steps - 1, set())
+
+    _wait_for(port, last_acked, timeout_s, f"ack of step {n_steps - 1}")
 
 
 def run_follower(port: BusPort, node_id: int, n_steps: int, dt_s: float,

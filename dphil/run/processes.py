@@ -220,7 +220,7 @@ class ProcessGroup:
     def wait_ready(self, procs: list[NodeProcess], timeout_s: float) -> None:
         """Block until each of ``procs`` printed READY; a process dying first is a failure."""
         deadline = time.monotonic() + timeout_s
-        pending = {p.proc.stdout.fileno(): p for p in procs if p.proc.stdout}  # type: ignore[union-attr]
+        pending = {p.proc.stdout.fileno(): p for p in procs if p.proc.stdout}
         while pending:
             self.check()
             left = deadline - time.monotonic()
@@ -360,7 +360,7 @@ def run_processes(sc: Any, opts: Any, out: Path | None, progress: Any, seed: int
 
         def poll() -> None:
             if progress is not None:
-                steps = monitor.meter.frames  # type: ignore[union-attr]  # rough
+                steps = monitor.meter.frames if monitor is not None else 0  # rough
                 progress(min(n - 1, steps // 9), n, steps)
 
         group.wait_all(timeout_s=None, on_poll=poll)

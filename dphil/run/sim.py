@@ -51,7 +51,8 @@ def build_loop(sc: Scenario, policy: PolicyName, period_s: float | None = None,
     plant = make_node("plant", sc, seed=seed)
     controller = make_node("controller", sc, policy, period_s)
     ecus = [make_node(f"ecu{i}", sc) for i in range(1, 7)]
-    return Loop(plant, controller, ecus)  # type: ignore[arg-type]
+    assert isinstance(plant, PlantNode) and isinstance(controller, ControllerNode)
+    return Loop(plant, controller, [e for e in ecus if isinstance(e, ThrusterEcu)])
 
 
 @dataclass
@@ -89,7 +90,7 @@ class RunResult:
         e = metrics.errors(self.traces["plant.eta"], sc.run.eta_d)
         tau = self.traces["plant.tau"]
         times = self.channel_times()
-        channels = [metrics.channel_stats(c, times[c]) for c in CHANNELS]
+        channels: list[dict[str, Any]] = [metrics.channel_stats(c, times[c]) for c in CHANNELS]
         lam = self.traces["controller.lambda_hat"]
         wn = self.traces["controller.w_norm"]
         finite = all(bool(np.all(np.isfinite(v))) for v in self.traces.values())
@@ -127,7 +128,7 @@ def run_loop(loop: Loop, sc: Scenario, transport: Transport, n_steps: int,
     """Step every node of ``loop`` in lockstep order for ``n_steps`` steps."""
     nodes = loop.nodes
     for node in nodes:
-        node.start(n_steps)  # type: ignore[attr-defined]
+        node.start(n_steps)
     publish = transport.publish
     every = max(1, n_steps // 200)
     for k in range(n_steps):

@@ -55,7 +55,7 @@ class Point:
 def grid(deltas: Iterable[float], epsilons: Iterable[float], ds: Iterable[float],
          seeds: Iterable[int], hs: Iterable[float] | None = None) -> list[Point]:
     """The full grid, sorted, without duplicates."""
-    hs_values: list[float | None] = sorted(set(hs)) if hs else [None]
+    hs_values: list[float | None] = [*sorted(set(hs))] if hs else [None]
     pts = {Point(h, float(de), float(ep), float(d), int(s))
            for h in hs_values for de in deltas for ep in epsilons for d in ds for s in seeds}
     return sorted(pts, key=_sort_key)
@@ -131,12 +131,13 @@ def run_sweep(scenario: str, points: Sequence[Point], base_overrides: Sequence[s
     jobs = [(scenario, [*base_overrides, *p.overrides()], p.seed, duration_s) for p in points]
     results: list[dict[str, Any] | None] = [None] * len(jobs)
     if scheduler:
-        from dask.distributed import Client, as_completed
+        from dask.distributed import Client
+        from dask.distributed import as_completed as dask_completed
 
         with Client(scheduler) as client:
             futures = [client.submit(run_point, *job, pure=False) for job in jobs]
             index = {f.key: i for i, f in enumerate(futures)}
-            for fut in as_completed(futures):
+            for fut in dask_completed(futures):
                 results[index[fut.key]] = fut.result()
                 if on_done:
                     on_done()
