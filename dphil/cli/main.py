@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import logging
 import sys
 
 from dphil.errors import DphilError, UsageError
@@ -37,6 +38,8 @@ def main(argv: list[str] | None = None) -> int:
     """Parse ``argv`` and run the chosen subcommand."""
     parser = build_parser()
     args = parser.parse_args(argv)
+    # the library logs (never prints); the CLI shows its warnings as one line each on stderr
+    logging.basicConfig(level=logging.WARNING, format="dphil: %(message)s")
     if not getattr(args, "func", None):
         parser.print_help()
         return 2

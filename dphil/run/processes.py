@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
+import logging
 import os
 import runpy
 import select
@@ -24,6 +25,8 @@ from typing import IO, Any, Literal, NoReturn, Protocol
 
 from dphil.errors import RunError
 from dphil.run.roles import ROLES
+
+log = logging.getLogger(__name__)
 
 _PR_SET_PDEATHSIG = 1
 
@@ -374,7 +377,7 @@ def run_processes(sc: Any, opts: Any, out: Path | None, progress: Any, seed: int
         if monitor is not None:
             monitor.stop()
         if stopped:
-            print(f"dphil hil: stopped nodes {', '.join(stopped)}", file=sys.stderr)
+            log.warning("stopped nodes %s", ", ".join(stopped))
         raise
     time.sleep(0.2)  # let the monitor read the last frames
     notifier.stop()

@@ -37,7 +37,7 @@ from dphil.protocol.messages import (
     ThrusterStatus,
 )
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 DBC = ROOT / "examples" / "realbus" / "thrusters.dbc"
 MAPPING = ROOT / "examples" / "realbus" / "mapping.toml"
 DB = cantools.database.load_file(str(DBC), strict=True)

@@ -7,7 +7,6 @@ import numpy as np
 import pytest
 
 from dphil.run.sim import matched_period, simulate
-from dphil.scenario import load_scenario
 
 
 def strip(summary):
@@ -15,11 +14,6 @@ def strip(summary):
     s.pop("wall_s")
     s.pop("realtime_factor")
     return s
-
-
-@pytest.fixture(scope="module")
-def paper():
-    return load_scenario("paper")
 
 
 def test_short_run_approaches_the_set_point(paper):

@@ -15,10 +15,7 @@ def run(duration, faults, tmp_path):
     return run_hil(sc, HilOptions(), tmp_path)
 
 
-def test_five_percent_command_loss_still_settles(tmp_path):
-    res = run(300.0, [f"drop:{ch}:0.05" for ch in COMMANDS], tmp_path)
-    s = res.summary()
-    assert s["metrics"]["station_keeping"]["rms_position_m"] < 2.0
+def check_loss_counted(s):
     f = s["faults"]
     dropped = f["injected_totals"]["dropped"]
     sent = sum(c["tc"] for c in s["channels"])
@@ -26,6 +23,17 @@ def test_five_percent_command_loss_still_settles(tmp_path):
     assert f["unbalanced"] == []  # every frame sent was received or counted as dropped
     counted = sum(n for name, n in f["lost_by_counter"].items() if name.startswith("Cmd_"))
     assert counted <= dropped and counted >= 0.8 * dropped  # the receivers saw the gaps
+
+
+def test_five_percent_command_loss_counted_by_receivers(tmp_path):
+    check_loss_counted(run(60.0, [f"drop:{ch}:0.05" for ch in COMMANDS], tmp_path).summary())
+
+
+@pytest.mark.slow
+def test_five_percent_command_loss_still_settles(tmp_path):
+    s = run(300.0, [f"drop:{ch}:0.05" for ch in COMMANDS], tmp_path).summary()
+    assert s["metrics"]["station_keeping"]["rms_position_m"] < 2.0
+    check_loss_counted(s)
 
 
 def test_corrupted_frames_all_detected_none_applied(tmp_path):
@@ -44,20 +52,29 @@ def test_corrupted_frames_all_detected_none_applied(tmp_path):
         assert row["balanced"]
 
 
-def test_ecu1_killed_at_150s(tmp_path):
-    res = run(300.0, ["cut:ecu1:150-300"], tmp_path)
+def check_ecu1_lost(res, t_cut_s):
     s = res.summary()
     ev = [e for e in s["events"] if e["node"] == "controller"]
     lost = [e for e in ev if e["event"].startswith("thruster 1 lost")]
     assert lost
     bound = res.run.scenario.watchdog.feedback_timeout_s
-    # the last feedback before the cut is at most 1 s old: detection by 150 + bound, and the
-    # re-allocation (all channels re-sent) in the same step
-    assert 150.0 < lost[0]["t_s"] <= 150.0 + bound + 1.0
+    # the last feedback before the cut is at most 1 s old: detection by the cut + bound, and
+    # the re-allocation (all channels re-sent) in the same step
+    assert t_cut_s < lost[0]["t_s"] <= t_cut_s + bound + 1.0
     k = round(lost[0]["t_s"] / res.run.scenario.run.dt_s)
     resent = {ch: v for step, ch, v in res.run.tx if step == k}
     assert set(resent) == set(COMMANDS)  # every channel at once; the lost one told to stop
     assert resent["p1"] == 0.0
+
+
+def test_ecu1_killed_detected_and_reallocated(tmp_path):
+    check_ecu1_lost(run(30.0, ["cut:ecu1:20-30"], tmp_path), 20.0)
+
+
+@pytest.mark.slow
+def test_ecu1_killed_at_150s(tmp_path):
+    res = run(300.0, ["cut:ecu1:150-300"], tmp_path)
+    check_ecu1_lost(res, 150.0)
     import numpy as np
 
     eta = res.run.traces["plant.eta"][15000:]
@@ -66,13 +83,13 @@ def test_ecu1_killed_at_150s(tmp_path):
 
 
 def test_controller_killed_every_ecu_in_failsafe(tmp_path):
-    res = run(110.0, ["cut:controller:100-110"], tmp_path)
+    res = run(25.0, ["cut:controller:15-25"], tmp_path)
     bound = res.run.scenario.watchdog.controller_timeout_s
     events = res.summary()["events"]
     for n in range(1, 7):
         fs = [e for e in events if e["node"] == f"ecu{n}" and "failsafe" in e["event"]]
         assert fs, n
-        assert 100.0 < fs[0]["t_s"] <= 100.0 + bound + 0.02, fs[0]
+        assert 15.0 < fs[0]["t_s"] <= 15.0 + bound + 0.02, fs[0]
 
 
 @pytest.mark.slow

@@ -8,8 +8,8 @@ from dphil.config import ConfigError
 from dphil.scenario import load_scenario
 
 
-def test_paper_scenario_loads_with_eq39_values():
-    sc = load_scenario("paper")
+def test_paper_scenario_loads_with_eq39_values(paper):
+    sc = paper
     assert sc.run.eta_d == (10.0, 10.0, 140.0) and sc.run.n_steps == 30000
     assert sc.trigger.delta == (1.0,) * 7 and sc.trigger.epsilon == (0.1,) * 7
     assert sc.controller.sigma == (10.8, 10.8, 14.0, 12.2, 6.3, 4.2, 10.5)
