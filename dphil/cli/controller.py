@@ -24,8 +24,6 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="transmission policy (default self)")
     p.add_argument("--period", type=float, default=None, metavar="S",
                    help="period for periodic policies")
-    p.add_argument("--arm", action="store_true",
-                   help="allow transmitting commands on a bus that can reach real thrusters")
     p.add_argument("--max-pitch", type=float, default=1.0, metavar="P",
                    help="limit |pitch ratio| of every command (default 1.0)")
     p.add_argument("--max-pitch-rate", type=float, default=0.0, metavar="P_PER_S",

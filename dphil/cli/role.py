@@ -9,9 +9,7 @@ from __future__ import annotations
 
 import argparse
 import json
-import signal
 import sys
-import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -51,7 +49,11 @@ def add_role_args(p: argparse.ArgumentParser) -> None:
                    help="write the node's statistics (JSON) here at the end")
     p.add_argument("--ready-line", action="store_true",
                    help="print READY on stdout once the bus is open (for the orchestrator)")
-    p.add_argument("--quiet", action="store_true", help="only errors on stderr")
+    p.add_argument("--quiet", action="store_true",
+                   help="only errors on stderr (and the NOT ARMED notice, always)")
+    p.add_argument("--arm", action="store_true",
+                   help="allow transmitting on a bus that can reach hardware (anything but "
+                        "virtual and vcan*); unarmed, no frame of any kind is sent there")
 
 
 def make_codec(args: argparse.Namespace) -> Any:
@@ -67,13 +69,52 @@ def make_codec(args: argparse.Namespace) -> Any:
     return Codec.from_dbc(args.dbc)
 
 
+def _usage(role: str, text: str) -> int:
+    print(f"dphil {role}: {text}", file=sys.stderr)
+    return EXIT_USAGE
+
+
+def _limits(role: str, args: argparse.Namespace) -> Any:
+    """The controller's pitch limits, checked before any bus is opened."""
+    from dphil.nodes.safety import SafetyLimits
+
+    return SafetyLimits(getattr(args, "max_pitch", 1.0), getattr(args, "max_pitch_rate", 0.0))
+
+
+def _open_role_bus(role: str, args: argparse.Namespace, codec: Any, accept: set[int]) -> Any:
+    """The bus of the role (kernel filters for its IDs where the interface has them)."""
+    from dphil.canbus.port import id_filters, open_bus
+
+    kwargs: dict[str, Any] = {}
+    if args.interface == "socketcan":
+        kwargs["receive_own_messages"] = False
+    filters = (id_filters(accept, filter(codec.is_extended, accept))
+               if args.interface != "virtual" else None)
+    return open_bus(args.interface, args.channel, args.bitrate, can_filters=filters, **kwargs)
+
+
+def _arm(role: str, args: argparse.Namespace, bus: Any, info: Any, hw: bool,
+         say: Any) -> tuple[Any, bool]:
+    """On a bus that reaches hardware an unarmed role only listens: its bus is wrapped so
+    that no frame of any kind leaves (said even with --quiet).  Returns (bus, armed)."""
+    from dphil.canbus.listen_only import ListenOnlyBus
+
+    armed = bool(getattr(args, "arm", False)) or not hw
+    if hw and not armed:
+        print(f"dphil {role}: NOT ARMED on {info.describe()}: listening only, no frame of any "
+              "kind will be sent. Re-run with --arm to transmit on this bus.",
+              file=sys.stderr, flush=True)
+        return ListenOnlyBus(bus), False
+    if hw:
+        say(f"ARMED on {info.describe()}")
+    return bus, armed
+
+
 def run_role(role: str, args: argparse.Namespace, arm_needed: bool = False) -> int:
     """Run ``role`` on the bus given by ``args`` until the scenario's duration is over."""
-    from dphil.canbus.port import BusPort, id_filters, open_bus
-    from dphil.nodes.safety import CommandGate, GatedController, SafetyLimits, reaches_hardware
-    from dphil.run.lockstep import TRIGGER_OF_ROLE, LockstepTimeout, run_follower, run_master
-    from dphil.run.realtime import lateness_stats, run_realtime
-    from dphil.run.roles import ROLES, accepted_ids, make_node, node_id
+    from dphil.canbus.port import BusPort
+    from dphil.nodes.safety import CommandGate, GatedController, reaches_hardware
+    from dphil.run.roles import accepted_ids, make_node
 
     def say(text: str) -> None:
         if not args.quiet:
@@ -84,21 +125,27 @@ def run_role(role: str, args: argparse.Namespace, arm_needed: bool = False) -> i
         codec = make_codec(args)
         trigger = policy_name(getattr(args, "trigger", "self"))
         node = make_node(role, sc, trigger, getattr(args, "period", None))
+        limits = _limits(role, args) if role == "controller" else None
     except (ConfigError, ValueError, FileNotFoundError) as exc:
-        print(f"dphil {role}: {exc}", file=sys.stderr)
-        return EXIT_USAGE
+        return _usage(role, str(exc))
+    if args.mode == "lockstep" and reaches_hardware(args.interface or "", args.channel):
+        return _usage(role, f"lockstep (SimSync/SimAck traffic) is for all-simulated runs "
+                            f"only, never on {args.interface} {args.channel}, a bus that can "
+                            "reach hardware; use --mode realtime")
     accept = accepted_ids(role, codec)
-    kwargs: dict[str, Any] = {}
-    if args.interface == "socketcan":
-        kwargs["receive_own_messages"] = False
     try:
-        bus, info = open_bus(args.interface, args.channel, args.bitrate,
-                             can_filters=id_filters(accept, filter(codec.is_extended, accept))
-                             if args.interface != "virtual" else None, **kwargs)
+        bus, info = _open_role_bus(role, args, codec, accept)
     except Exception as exc:  # python-can raises many kinds; say which bus failed
         print(f"dphil {role}: cannot open bus ({args.interface or 'from config'}, "
               f"{args.channel or 'from config'}): {exc}", file=sys.stderr)
         return EXIT_ERROR
+    # always say which bus was opened: python-can may have taken it from the environment
+    print(f"dphil {role}: opened {info.describe()}", file=sys.stderr, flush=True)
+    hw = reaches_hardware(info.interface, info.channel)
+    if hw and args.mode == "lockstep":  # the configuration named a hardware bus
+        bus.shutdown()
+        return _usage(role, f"lockstep is refused on {info.describe()} (reaches hardware)")
+    bus, armed = _arm(role, args, bus, info, hw, say)
     if sc.faults.active:  # the scenario's faults act on what this node sends (and a cut)
         from dphil.canbus.faults import wrap_bus
 
@@ -106,61 +153,59 @@ def run_role(role: str, args: argparse.Namespace, arm_needed: bool = False) -> i
         clock = None if args.mode == "lockstep" else (lambda: time.monotonic() - t_start)
         bus = wrap_bus(bus, role, sc.faults.specs, sc.faults.seed_for(sc.run.seed), clock,
                        codec=codec)
-    # always say which bus was opened: python-can may have taken it from the environment
-    print(f"dphil {role}: opened {info.describe()}", file=sys.stderr, flush=True)
     gate = None
-    if role == "controller":
-        hw = reaches_hardware(info.interface, info.channel)
-        armed = bool(getattr(args, "arm", False)) or not hw
-        limits = SafetyLimits(getattr(args, "max_pitch", 1.0),
-                              getattr(args, "max_pitch_rate", 0.0))
+    if limits is not None:
         gate = CommandGate(limits, armed)
-        if hw and not armed:
-            say("NOT ARMED: listening only, no command will be sent. Re-run with --arm to "
-                "transmit to the thrusters on this bus.")
-        elif hw:
-            say(f"ARMED on {info.describe()}: pitch limited to +-{limits.max_pitch:g}"
-                + (f", rate {limits.max_pitch_rate_per_s:g}/s" if limits.max_pitch_rate_per_s
-                   else ""))
-    if gate is not None and gate.armed and reaches_hardware(info.interface, info.channel):
-        clock = time.time if args.mode == "realtime" else None  # what frames are stamped with
-        node = GatedController(node, gate, sc.run.dt_s, clock)  # type: ignore[assignment]
+        if hw and armed:
+            say(f"pitch limited to +-{limits.max_pitch:g}" + (
+                f", rate {limits.max_pitch_rate_per_s:g}/s"
+                if limits.max_pitch_rate_per_s else ""))
+            clock_fn = time.time if args.mode == "realtime" else None  # frame stamps
+            node = GatedController(node, gate, sc.run.dt_s, clock_fn)  # type: ignore[assignment]
     port = BusPort(node, bus, codec, accept, outgoing=gate.filter if gate else None)
+    commanding = hw and armed and gate is not None  # the controller, transmitting
+    return _run_and_stop(role, args, sc, node, port, bus, info, gate, commanding, say)
+
+
+def _drive(role: str, args: argparse.Namespace, sc: Any, port: Any, n: int, dt: float) -> None:
+    """The run itself: lockstep follower/master or the wall clock."""
+    from dphil.run.lockstep import TRIGGER_OF_ROLE, run_follower, run_master
+    from dphil.run.realtime import run_realtime
+    from dphil.run.roles import ROLES, node_id
+
+    if args.mode == "lockstep":
+        if role == "plant":
+            run_master(port, [node_id(r) for r in ROLES if r != "plant"], n, dt, args.timeout)
+        else:
+            run_follower(port, node_id(role), n, dt, TRIGGER_OF_ROLE[role], args.timeout)
+    else:
+        start = args.start_at if args.start_at is not None else time.time()
+        run_realtime(port, n, dt, time.monotonic() + (start - time.time()))
+
+
+def _run_and_stop(role: str, args: argparse.Namespace, sc: Any, node: Any, port: Any,
+                  bus: Any, info: Any, gate: Any, commanding: bool, say: Any) -> int:
+    """Run, then stop: whatever happened (an error, any number of signals) an armed
+    controller on a hardware bus commands zero pitch three times before the bus is shut."""
+    from dphil.run.lockstep import LockstepTimeout
+    from dphil.run.signals import StopSignals
+
     n, dt = sc.run.n_steps, sc.run.dt_s
     node.start(n)
-    interrupted = False
-
-    def on_term(signum: int, frame: Any) -> None:
-        raise KeyboardInterrupt
-
-    if threading.current_thread() is threading.main_thread():  # signal handlers: main only
-        signal.signal(signal.SIGTERM, on_term)
-    rc = EXIT_OK
-    started = False
+    signals = StopSignals()
+    signals.install()
+    rc, started = EXIT_OK, False
     try:
-        if role == "controller" and gate is not None and gate.armed and \
-                reaches_hardware(info.interface, info.channel) and \
-                not getattr(args, "no_alive_check", False):
-            _alive_check(port, codec, getattr(args, "alive_timeout", 3.0), say)
+        if commanding and not getattr(args, "no_alive_check", False):
+            _alive_check(port, port.codec, getattr(args, "alive_timeout", 3.0), say)
         started = True  # from here on commands may have gone out: zero them on exit
         if args.ready_line:
             print("READY", flush=True)
-        if args.mode == "lockstep":
-            if role == "plant":
-                followers = [node_id(r) for r in ROLES if r != "plant"]
-                run_master(port, followers, n, dt, args.timeout)
-            else:
-                run_follower(port, node_id(role), n, dt, TRIGGER_OF_ROLE[role], args.timeout)
-        else:
-            start = args.start_at if args.start_at is not None else time.time()
-            t0 = time.monotonic() + (start - time.time())
-            run_realtime(port, n, dt, t0)
+        _drive(role, args, sc, port, n, dt)
         if role == "plant":
             node.finish(n)
     except KeyboardInterrupt:
-        interrupted = True
         rc = EXIT_INTERRUPTED
-        say("interrupted")
     except (LockstepTimeout, RuntimeError) as exc:
         print(f"dphil {role}: {exc}", file=sys.stderr)
         rc = EXIT_ERROR
@@ -168,22 +213,55 @@ def run_role(role: str, args: argparse.Namespace, arm_needed: bool = False) -> i
         print(f"dphil {role}: {type(exc).__name__}: {exc}", file=sys.stderr)
         rc = EXIT_ERROR
     finally:
-        if gate is not None and gate.armed and started and \
-                reaches_hardware(info.interface, info.channel):
-            zero = gate.zero()
-            port.outgoing = None
-            for _ in range(3):  # repeated (fresh counters): one lost frame must not leave pitch
-                port.send(zero, time.time() if args.mode == "realtime" else n * dt)
-                time.sleep(0.02)
-            say(f"commanded zero pitch on {len(zero)} channels")
+        signals.stopping()  # first: no later signal can cut the stop sequence short
+        if commanding and started and gate is not None:
+            _zero_pitch(port, gate, args, n * dt, say)
         release = getattr(bus, "release_all", None)
         if release is not None:
             release()
         bus.shutdown()
+    if rc == EXIT_INTERRUPTED:
+        say("interrupted" + (f" ({signals.received} signals)" if signals.received > 1 else ""))
+    _write_outputs(role, args, node, port, bus, info, gate, signals.received)
+    signals.restore()
+    if rc == EXIT_OK:
+        say(f"done: {port.stats.sent} frames sent, "
+            f"{port.codec.stats.rejected()} received frames rejected")
+    return rc
+
+
+def _zero_pitch(port: Any, gate: Any, args: argparse.Namespace, t_end_s: float,
+                say: Any) -> None:
+    """Zero pitch on every channel, three times (fresh counters): one lost frame must not
+    leave a thruster at pitch.  A failing send is reported and the next one still tried."""
+    zero = gate.zero()
+    port.outgoing = None
+    ok = 0
+    for _ in range(3):
+        try:
+            port.send(zero, time.time() if args.mode == "realtime" else t_end_s)
+            ok += 1
+        except Exception as exc:  # the bus may be the reason we stop
+            print(f"dphil: zero pitch not sent: {exc}", file=sys.stderr)
+        time.sleep(0.02)
+    say(f"commanded zero pitch on {len(zero)} channels ({ok} of 3 sends)")
+
+
+def _write_outputs(role: str, args: argparse.Namespace, node: Any, port: Any, bus: Any,
+                   info: Any, gate: Any, signals: int) -> None:
+    """The role's report (JSON) and trace (npz), if asked for."""
+    from dphil.canbus.faults import FaultyBus
+    from dphil.canbus.listen_only import ListenOnlyBus
+    from dphil.run.realtime import lateness_stats
+
     report: dict[str, Any] = {"role": role, "bus": info.describe(), **port.report(),
-                              "events": [[k, text] for k, text in node.events]}
-    if hasattr(bus, "report"):
-        report["faults"] = bus.report()
+                              "events": [[k, text] for k, text in node.events],
+                              "signals": signals}
+    for layer in (bus, getattr(bus, "inner", None)):  # faults over listen-only over the bus
+        if isinstance(layer, ListenOnlyBus):
+            report["listen_only"] = layer.report()
+        elif isinstance(layer, FaultyBus):
+            report["faults"] = layer.report()
     if gate is not None:
         report["safety"] = gate.report()
     if args.mode == "realtime":
@@ -192,10 +270,6 @@ def run_role(role: str, args: argparse.Namespace, arm_needed: bool = False) -> i
         Path(args.report_out).write_text(json.dumps(report, indent=1) + "\n")
     if args.trace_out:
         save_trace(node, Path(args.trace_out))
-    if not interrupted and rc == EXIT_OK:
-        say(f"done: {port.stats.sent} frames sent, "
-            f"{port.codec.stats.rejected()} received frames rejected")
-    return rc
 
 
 def _alive_check(port: Any, codec: Any, timeout_s: float, say: Any) -> None:

@@ -29,10 +29,11 @@ class SafetyLimits:
     max_pitch_rate_per_s: float = 0.0  # |change of p_s| <= rate * time since last send; 0 = off
 
     def __post_init__(self) -> None:
-        if not 0.0 <= self.max_pitch <= 1.0:
-            raise ValueError("max_pitch must be in [0, 1]")
-        if self.max_pitch_rate_per_s < 0.0:
-            raise ValueError("max_pitch_rate_per_s must be >= 0")
+        if not 0.0 <= self.max_pitch <= 1.0:  # NaN fails too
+            raise ValueError(f"--max-pitch {self.max_pitch!r}: must be in [0, 1]")
+        if not (math.isfinite(self.max_pitch_rate_per_s) and self.max_pitch_rate_per_s >= 0.0):
+            raise ValueError(f"--max-pitch-rate {self.max_pitch_rate_per_s!r}: must be a "
+                             "finite number >= 0 per second (0 = off)")
 
 
 def reaches_hardware(interface: str, channel: str | None) -> bool:

@@ -1,7 +1,9 @@
-"""Arming, limits and zero-on-exit of the controller role against a bus that reaches hardware."""
-
+"""Arming, limits and zero-on-exit of every role against a bus that reaches hardware."""
 
 import itertools
+import json
+import os
+import signal
 import threading
 import time
 
@@ -121,3 +123,74 @@ def test_armed_limits_and_zero_on_exit(monkeypatch, capsys):
     assert "ARMED" in capsys.readouterr().err
 
 
+
+
+def frames_of_role(cmd, monkeypatch, channel, duration="0.3", extra=()):
+    """Run role command ``cmd`` (e.g. ["ecu", "--thruster", "1"]) on a virtual bus that
+    pretends to reach hardware; every frame that appeared on the bus, of any kind."""
+    monkeypatch.setattr(dphil.nodes.safety, "reaches_hardware", lambda i, c: True)
+    listener = can.Bus(interface="virtual", channel=channel)
+    args = build_parser().parse_args([*cmd, "--interface", "virtual", "--channel", channel,
+                                      "--duration", duration, *extra])
+    try:
+        rc = args.func(args)
+    finally:
+        frames = []
+        while (f := listener.recv(timeout=0.0)) is not None:
+            frames.append(f)
+        listener.shutdown()
+    return rc, frames
+
+
+@pytest.mark.parametrize("cmd", [["controller"], ["plant"], ["ecu", "--thruster", "3"]])
+def test_unarmed_role_sends_no_frame_of_any_kind(cmd, monkeypatch, tmp_path, capsys):
+    report = tmp_path / "r.json"
+    rc, frames = frames_of_role(cmd, monkeypatch, f"t-silent-{cmd[0]}",
+                                extra=["--quiet", "--report-out", str(report)])
+    assert rc == 0
+    assert frames == []  # no heartbeat, no measurement, no feedback, no command
+    held = json.loads(report.read_text())["listen_only"]
+    assert held["held_back"] > 0  # the node did try: counted, not sent
+    assert "NOT ARMED" in capsys.readouterr().err  # said even with --quiet
+
+
+@pytest.mark.parametrize("cmd", [["plant"], ["ecu", "--thruster", "1"]])
+def test_armed_simulated_role_transmits(cmd, monkeypatch):
+    rc, frames = frames_of_role(cmd, monkeypatch, f"t-armed-{cmd[0]}", extra=["--arm"])
+    assert rc == 0 and frames
+
+
+@pytest.mark.parametrize("cmd", [["controller", "--arm"], ["plant", "--arm"],
+                                 ["ecu", "--thruster", "2"]])
+def test_lockstep_refused_on_hardware_for_every_role(cmd, monkeypatch, capsys):
+    rc, frames = frames_of_role(cmd, monkeypatch, f"t-lockstep-{cmd[0]}",
+                                extra=["--mode", "lockstep", "--timeout", "0.2"])
+    assert rc == 2 and frames == []
+    assert "lockstep" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("flag,value", [("--max-pitch-rate", "nan"), ("--max-pitch-rate", "-1"),
+                                        ("--max-pitch-rate", "inf"), ("--max-pitch", "2"),
+                                        ("--max-pitch", "nan")])
+def test_bad_limits_refused_before_the_bus_opens(flag, value, monkeypatch, capsys):
+    rc, frames = frames_of_role(["controller", "--arm", flag, value], monkeypatch, "t-limits")
+    assert rc == 2 and frames == []
+    err = capsys.readouterr().err
+    assert flag in err and "opened" not in err
+
+
+def test_later_signals_never_interrupt_the_stop_sequence():
+    from dphil.run.signals import StopSignals
+
+    sig = StopSignals()
+    assert sig.install()
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(1.0)  # the handler runs here
+        for s in (signal.SIGINT, signal.SIGTERM, signal.SIGINT):  # a second Ctrl-C, a kill
+            os.kill(os.getpid(), s)
+        time.sleep(0.05)
+        assert sig.received == 4
+    finally:
+        sig.restore()

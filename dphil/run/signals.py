@@ -1,0 +1,44 @@
+"""SIGINT and SIGTERM for a role process: the first one stops the run, every later one is
+counted and ignored, so that the stop sequence (zero pitch three times, bus shut down, report
+written) always completes, however many signals arrive and however fast."""
+
+from __future__ import annotations
+
+import signal
+import threading
+from types import FrameType
+from typing import Any
+
+
+class StopSignals:
+    """Install with :meth:`install`; call :meth:`stopping` first thing when the stop sequence
+    begins (after that no signal raises); :meth:`restore` puts the old handlers back."""
+
+    def __init__(self) -> None:
+        self.received = 0
+        self._stopping = False
+        self._old: dict[int, Any] = {}
+
+    def install(self) -> bool:
+        """Install the handlers (main thread only; returns False elsewhere)."""
+        if threading.current_thread() is not threading.main_thread():
+            return False
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            self._old[sig] = signal.signal(sig, self._on_signal)
+        return True
+
+    def _on_signal(self, signum: int, frame: FrameType | None) -> None:
+        self.received += 1
+        if not self._stopping:
+            self._stopping = True
+            raise KeyboardInterrupt
+
+    def stopping(self) -> None:
+        """From now on signals are only counted."""
+        self._stopping = True
+
+    def restore(self) -> None:
+        """The handlers from before :meth:`install`."""
+        for sig, old in self._old.items():
+            signal.signal(sig, old)
+        self._old = {}
