@@ -30,6 +30,13 @@ from dphil.protocol.node import Node
 from dphil.scenario import ProtocolParams, WatchdogParams
 
 
+def _state_name(state: int) -> str:
+    try:
+        return NmtState(state).name
+    except ValueError:
+        return f"0x{state:02X}"
+
+
 class ThrusterEcu(Node):
     """The ECU of thruster ``number`` (1..6)."""
 
@@ -57,6 +64,8 @@ class ThrusterEcu(Node):
         self.node_id = int(NodeId.ecu(number))
         self.watchdog = watchdog or WatchdogParams()
         self._heard = True  # the controller counts as heard at start-up
+        self.controller_state = int(NmtState.OPERATIONAL)  # as its heartbeats last said
+        self._state_changed = False
         self._last_heard_k = 0
         self.failsafe_since: int | None = None
 
@@ -65,6 +74,12 @@ class ThrusterEcu(Node):
         self.allocate_trace(n_steps, {"v_p": 1, "u_p": 1, "thrust_n": 1, "bearing": 1})
 
     def handle(self, msg: Message) -> None:
+        if isinstance(msg, Heartbeat):
+            if msg.node == int(NodeId.CONTROLLER):
+                self._controller_heartbeat(msg.state)
+            return
+        if self.controller_state != NmtState.OPERATIONAL:
+            return  # a controller that says it is not operational commands nothing
         if isinstance(msg, Command):
             if msg.channel == self.pitch_channel:
                 self.p_target = min(1.0, max(-1.0, msg.value))
@@ -72,12 +87,23 @@ class ThrusterEcu(Node):
             elif msg.channel == self.bearing_channel:
                 self.bearing_target = math.radians(msg.value)
                 self._heard = True
-        elif isinstance(msg, Heartbeat) and msg.node == int(NodeId.CONTROLLER):
+
+    def _controller_heartbeat(self, state: int) -> None:
+        """CANopen heartbeat consumer: only OPERATIONAL counts as alive; a controller that
+        reports STOPPED or PRE-OPERATIONAL is as good as silent, so the watchdog's timeout
+        takes the ECU to failsafe."""
+        if state != self.controller_state:
+            self.controller_state = state
+            self._state_changed = True
+        if state == NmtState.OPERATIONAL:
             self._heard = True
 
     def _watchdog(self, k: int) -> None:
         """Failsafe when the controller is lost: hold, then ramp the pitch to zero."""
         wd = self.watchdog
+        if self._state_changed:
+            self._state_changed = False
+            self.event(k, f"controller NMT state {_state_name(self.controller_state)}")
         if self._heard:
             self._heard = False
             self._last_heard_k = k

@@ -56,7 +56,19 @@ class DecodeStatus(Enum):
     UNKNOWN_ID = "UNKNOWN_ID"
     BAD_LENGTH = "BAD_LENGTH"
     OUT_OF_RANGE = "OUT_OF_RANGE"
+    WRONG_FRAME_TYPE = "WRONG_FRAME_TYPE"  # remote frame, or CAN FD on a classical message
     DECODE_ERROR = "DECODE_ERROR"
+
+
+def frame_type_error(frame: can.Message, fd_message: bool) -> str | None:
+    """Why ``frame`` cannot carry a message of its ID (None if it can): a remote frame has no
+    data; a CAN FD frame on a classical message (or the reverse) is not what its DBC defines."""
+    if frame.is_remote_frame:
+        return "remote frame"
+    if bool(frame.is_fd) != fd_message:
+        return "CAN FD frame on a classical CAN message" if frame.is_fd else \
+            "classical frame on a CAN FD message"
+    return None
 
 
 _APPLIED = (DecodeStatus.OK, DecodeStatus.OK_SOME_LOST)
@@ -449,8 +461,9 @@ class Codec:
             detail = "29-bit ID" if frame.is_extended_id else ""
             return DecodeResult(DecodeStatus.UNKNOWN_ID, arb, detail=detail)
         name = spec.name
-        if frame.is_remote_frame:
-            return DecodeResult(DecodeStatus.DECODE_ERROR, arb, name, detail="remote frame")
+        wrong = frame_type_error(frame, bool(spec.cmsg.is_fd))
+        if wrong is not None:
+            return DecodeResult(DecodeStatus.WRONG_FRAME_TYPE, arb, name, detail=wrong)
         data = bytes(frame.data or b"")
         if len(data) != spec.length:
             return DecodeResult(

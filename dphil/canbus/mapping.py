@@ -32,6 +32,7 @@ from dphil.canbus.codec import (
     EncodeError,
     ReceiverCounters,
     _safe_id,
+    frame_type_error,
 )
 from dphil.canbus.codec import _key_of_msg as _key_of
 from dphil.config import ConfigError, from_mapping
@@ -821,8 +822,9 @@ class MappedCodec:
                 f"{'29' if frame.is_extended_id else '11'}-bit ID; {spec.name} has the other")
             return MappedDecodeResult(DecodeStatus.UNKNOWN_ID, arb, detail=detail)
         name = spec.name
-        if frame.is_remote_frame:
-            return MappedDecodeResult(DecodeStatus.DECODE_ERROR, arb, name, detail="remote frame")
+        wrong = frame_type_error(frame, bool(spec.cmsg.is_fd))
+        if wrong is not None:
+            return MappedDecodeResult(DecodeStatus.WRONG_FRAME_TYPE, arb, name, detail=wrong)
         data = bytes(frame.data or b"")
         if len(data) != spec.length:
             return MappedDecodeResult(DecodeStatus.BAD_LENGTH, arb, name,

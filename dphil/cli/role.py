@@ -274,7 +274,7 @@ def _write_outputs(role: str, args: argparse.Namespace, node: Any, port: Any, bu
 
 def _alive_check(port: Any, codec: Any, timeout_s: float, say: Any) -> None:
     """Listen first: every expected ECU must send a heartbeat before we transmit."""
-    from dphil.protocol.messages import Heartbeat
+    from dphil.protocol.messages import Heartbeat, NmtState
 
     expected = {0x10 + i for i in range(1, 7)}
     seen: set[int] = set()
@@ -282,8 +282,11 @@ def _alive_check(port: Any, codec: Any, timeout_s: float, say: Any) -> None:
     original = node.handle
 
     def spy(msg: Any) -> None:
-        if isinstance(msg, Heartbeat):
-            seen.add(msg.node)
+        if isinstance(msg, Heartbeat):  # CANopen: only an OPERATIONAL node is alive
+            if msg.state == NmtState.OPERATIONAL:
+                seen.add(msg.node)
+            else:
+                seen.discard(msg.node)
         original(msg)
 
     node.handle = spy
@@ -295,7 +298,7 @@ def _alive_check(port: Any, codec: Any, timeout_s: float, say: Any) -> None:
         node.handle = original
     missing = sorted(expected - seen)
     if missing:
-        raise RuntimeError("thruster ECUs not alive (no heartbeat within "
+        raise RuntimeError("thruster ECUs not alive (no OPERATIONAL heartbeat within "
                            f"{timeout_s:g} s): " + ", ".join(f"node 0x{m:02X}" for m in missing)
                            + "; use --no-alive-check to override")
     say(f"all {len(expected)} thruster ECUs alive")

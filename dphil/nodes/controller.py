@@ -67,6 +67,7 @@ class ControllerNode(Node):
         self._meas_timeout = max(1, round(wd.measurement_timeout_s / self.dt))
         self._fb_heard = [True] * 6
         self._fb_healthy = [True] * 6
+        self._ecu_operational = [True] * 6  # as each ECU's NMT heartbeat last said
         self._fb_last_k = [0] * 6
         self.enabled = [True] * 6  # thrusters in the allocation
         self._meas_heard = False
@@ -92,6 +93,10 @@ class ControllerNode(Node):
                 self._fb_heard[i] = True
                 self._fb_healthy[i] = not msg.status & (ThrusterStatus.FAILSAFE
                                                          | ThrusterStatus.FAULT)
+        elif isinstance(msg, Heartbeat):
+            i = msg.node - int(NodeId.ecu(1))
+            if 0 <= i < 6:  # CANopen: only OPERATIONAL counts as alive
+                self._ecu_operational[i] = msg.state == NmtState.OPERATIONAL
 
     def _watch_thrusters(self, k: int) -> None:
         """Degraded mode: drop a silent or unhealthy thruster, take it back when it returns."""
@@ -101,7 +106,7 @@ class ControllerNode(Node):
                 self._fb_heard[i] = False
                 self._fb_last_k[i] = k
             silent = k - self._fb_last_k[i] > self._fb_timeout
-            ok = not silent and self._fb_healthy[i]
+            ok = not silent and self._fb_healthy[i] and self._ecu_operational[i]
             if ok != self.enabled[i]:
                 self.enabled[i] = ok
                 changed = True
@@ -109,7 +114,8 @@ class ControllerNode(Node):
                     self.event(k, f"thruster {i + 1} back: re-allocated over "
                                   f"{sum(self.enabled)} thrusters")
                 else:
-                    why = "no feedback" if silent else "failsafe/fault status"
+                    why = ("no feedback" if silent else "failsafe/fault status"
+                           if not self._fb_healthy[i] else "NMT state not OPERATIONAL")
                     self.event(k, f"thruster {i + 1} lost ({why}): re-allocated over "
                                   f"{sum(self.enabled)} thrusters")
                     self.thrust_fb[i] = 0.0  # its last report no longer acts on the ship

@@ -246,7 +246,20 @@ def test_remote_frame_rejected() -> None:
     res = fresh().decode(
         can.Message(arbitration_id=0x101, is_remote_frame=True, dlc=4, is_extended_id=False)
     )
-    assert res.status is DecodeStatus.DECODE_ERROR and not res.ok
+    assert res.status is DecodeStatus.WRONG_FRAME_TYPE and not res.ok
+    assert res.detail == "remote frame"
+
+
+def test_fd_frame_on_a_classical_command_rejected_and_counted() -> None:
+    tx, rx = Codec.from_dbc(), fresh()
+    good = tx.encode(Command("p1", 0.5))
+    fd = can.Message(arbitration_id=good.arbitration_id, data=good.data, is_fd=True,
+                     is_extended_id=False)
+    res = rx.decode(fd)
+    assert res.status is DecodeStatus.WRONG_FRAME_TYPE and not res.ok
+    assert "CAN FD" in (res.detail or "")
+    assert rx.stats.rejected() == 1
+    assert rx.decode(good).ok  # the same payload as a classical frame is applied
 
 
 @settings(max_examples=400, deadline=None)

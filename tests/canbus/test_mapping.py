@@ -346,7 +346,9 @@ def test_any_payload_with_a_valid_crc_decodes_or_is_out_of_range(arb: int, data:
     (can.Message(arbitration_id=0x0CFF1180, is_extended_id=True, data=b"\0" * 8),
      DecodeStatus.CRC_ERROR),
     (can.Message(arbitration_id=0x0CFF1180, is_extended_id=True, is_remote_frame=True, dlc=8),
-     DecodeStatus.DECODE_ERROR),
+     DecodeStatus.WRONG_FRAME_TYPE),
+    (can.Message(arbitration_id=0x0CFF1180, is_extended_id=True, is_fd=True, data=b"\0" * 8),
+     DecodeStatus.WRONG_FRAME_TYPE),  # CAN FD on a classical message
     (can.Message(arbitration_id=0x18FF4011, is_extended_id=True, data=b"\x04"),
      DecodeStatus.OUT_OF_RANGE),  # NodeState 4: outside the DBC's [0, 3]
     (can.Message(arbitration_id=0x18FF4011, is_extended_id=True, data=b"\x01"),

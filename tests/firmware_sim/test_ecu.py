@@ -6,7 +6,13 @@ import pytest
 
 from dphil.model import hysteresis
 from dphil.model.thrusters import ThrusterParams
-from dphil.protocol.messages import Command, Heartbeat, ThrusterFeedback, ThrusterStatus
+from dphil.protocol.messages import (
+    Command,
+    Heartbeat,
+    NmtState,
+    ThrusterFeedback,
+    ThrusterStatus,
+)
 from dphil.scenario import ProtocolParams, WatchdogParams
 from firmware_sim.ecu import ThrusterEcu
 
@@ -104,3 +110,35 @@ def test_commands_keep_the_watchdog_quiet():
             ecu.handle(Command("p1", 0.1))
         ecu.step(k)
     assert ecu.failsafe_since is None and ecu.events == []
+
+
+@pytest.mark.parametrize("state", [NmtState.STOPPED, NmtState.PRE_OPERATIONAL])
+def test_controller_not_operational_drives_the_ecu_to_failsafe(state):
+    wd = WatchdogParams()
+    ecu = ThrusterEcu(1, PARAMS, ProtocolParams(), 0.01, wd)
+    ecu.handle(Command("p1", 0.5))
+    ecu.step(0)
+    p_before = ecu.p_target
+    k_fail = None
+    for k in range(1, round((wd.controller_timeout_s + 1.0) / 0.01)):
+        if k % 100 == 0:  # heartbeats keep coming, but say the controller is not operational
+            ecu.handle(Heartbeat(0x01, int(state)))
+            ecu.handle(Command("p1", -0.9))  # and a command it must not apply
+        ecu.step(k)
+        if ecu.failsafe_since is not None and k_fail is None:
+            k_fail = k
+    assert k_fail is not None and k_fail * 0.01 <= wd.controller_timeout_s + 0.02
+    assert ecu.p_target == p_before  # the command of a stopped controller was not applied
+    assert any("controller NMT state" in text for _, text in ecu.events)
+
+
+def test_controller_operational_again_leaves_failsafe():
+    ecu = ThrusterEcu(1, PARAMS, ProtocolParams(), 0.01)
+    for k in range(400):
+        if k % 100 == 0:
+            ecu.handle(Heartbeat(0x01, int(NmtState.STOPPED)))
+        ecu.step(k)
+    assert ecu.failsafe_since is not None
+    ecu.handle(Heartbeat(0x01, int(NmtState.OPERATIONAL)))
+    ecu.step(400)
+    assert ecu.failsafe_since is None

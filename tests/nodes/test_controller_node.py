@@ -68,3 +68,21 @@ def test_stale_measurement_switches_to_dead_reckoning():
     texts = [t for _, t in c.events]
     assert "position measurement stale: dead reckoning" in texts
     assert texts[-1] == "position measurement fresh again"
+
+
+def test_ecu_reporting_stopped_is_taken_out_of_the_allocation():
+    from dphil.protocol.messages import Heartbeat, NmtState
+
+    c = node()
+    for k in range(200):
+        feed(c, k)
+    assert all(c.enabled)
+    for k in range(200, 400):
+        if k % 100 == 0:
+            c.handle(Heartbeat(0x13, int(NmtState.STOPPED)))  # ECU 3 says it is stopped
+        feed(c, k)
+    assert c.enabled == [True, True, False, True, True, True]
+    assert any("thruster 3 lost (NMT state not OPERATIONAL)" in t for _, t in c.events)
+    c.handle(Heartbeat(0x13, int(NmtState.OPERATIONAL)))
+    feed(c, 400)
+    assert all(c.enabled)

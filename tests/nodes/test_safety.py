@@ -194,3 +194,37 @@ def test_later_signals_never_interrupt_the_stop_sequence():
         assert sig.received == 4
     finally:
         sig.restore()
+
+
+@pytest.mark.parametrize("state,alive", [("STOPPED", False), ("PRE_OPERATIONAL", False),
+                                         ("OPERATIONAL", True)])
+def test_alive_check_counts_only_operational_ecus(state, alive, monkeypatch, capsys):
+    from dphil.protocol.messages import NmtState
+
+    channel = f"t-nmt-{state}"
+    peer = can.Bus(interface="virtual", channel=channel)
+    stop = threading.Event()
+
+    def heartbeats() -> None:  # six ECUs alive on the bus, in the given NMT state
+        enc = Codec.from_dbc()
+        while not stop.is_set():
+            for n in range(1, 7):
+                peer.send(enc.encode(Heartbeat(0x10 + n, int(NmtState[state]))))
+            time.sleep(0.05)
+
+    th = threading.Thread(target=heartbeats, daemon=True)
+    th.start()
+    try:
+        rc, frames = frames_of_role(["controller", "--arm", "--alive-timeout", "0.4"],
+                                    monkeypatch, channel, duration="0.2")
+    finally:
+        stop.set()
+        th.join(2)
+        peer.shutdown()
+    codec = Codec.from_dbc()
+    commands = [f for f in frames if isinstance(codec.decode(f).message, Command)]
+    if alive:
+        assert rc == 0 and commands
+    else:
+        assert rc == 1 and commands == []
+        assert "not alive" in capsys.readouterr().err
