@@ -205,7 +205,7 @@ def _run_and_stop(role: str, args: argparse.Namespace, sc: Any, node: Any, port:
         if role == "plant":
             node.finish(n)
     except KeyboardInterrupt:
-        rc = EXIT_INTERRUPTED
+        rc = signals.exit_code()
     except (LockstepTimeout, RuntimeError) as exc:
         print(f"dphil {role}: {exc}", file=sys.stderr)
         rc = EXIT_ERROR
@@ -220,7 +220,7 @@ def _run_and_stop(role: str, args: argparse.Namespace, sc: Any, node: Any, port:
         if release is not None:
             release()
         bus.shutdown()
-    if rc == EXIT_INTERRUPTED:
+    if rc > 128:
         say("interrupted" + (f" ({signals.received} signals)" if signals.received > 1 else ""))
     _write_outputs(role, args, node, port, bus, info, gate, signals.received)
     signals.restore()

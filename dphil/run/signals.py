@@ -16,6 +16,7 @@ class StopSignals:
 
     def __init__(self) -> None:
         self.received = 0
+        self.first: int | None = None  # the signal that stopped the run
         self._stopping = False
         self._old: dict[int, Any] = {}
 
@@ -30,12 +31,17 @@ class StopSignals:
     def _on_signal(self, signum: int, frame: FrameType | None) -> None:
         self.received += 1
         if not self._stopping:
+            self.first = signum
             self._stopping = True
             raise KeyboardInterrupt
 
     def stopping(self) -> None:
         """From now on signals are only counted."""
         self._stopping = True
+
+    def exit_code(self) -> int:
+        """The shell's code for a run stopped by a signal: 130 for SIGINT, 143 for SIGTERM."""
+        return 128 + int(self.first if self.first is not None else signal.SIGINT)
 
     def restore(self) -> None:
         """The handlers from before :meth:`install`."""

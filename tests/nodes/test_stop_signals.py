@@ -1,0 +1,73 @@
+"""Stopping leaves pitch at zero whatever signals arrive: the real `dphil controller`, armed on
+an interface that behaves like hardware (tests/support/recording_bus.py), in its own process,
+interrupted by SIGINT/SIGTERM pairs at chosen delays."""
+
+from __future__ import annotations
+
+import json
+import os
+import select
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import can
+import pytest
+
+from dphil.canbus.codec import Codec
+from dphil.protocol.messages import CHANNELS, Command
+from tests.support.recording_bus import LAUNCH, NAME
+
+ROOT = Path(__file__).resolve().parents[2]
+PITCH = [c for c in CHANNELS if c.startswith("p")]
+
+
+def start_controller(tmp_path: Path) -> subprocess.Popen[str]:
+    env = {**os.environ, "DPHIL_RECORD_FILE": str(tmp_path / "sent.txt")}
+    argv = [sys.executable, "-c", LAUNCH, "hw0", "controller", "--interface", NAME, "--channel",
+            "hw0", "--arm", "--no-alive-check", "--duration", "60", "--ready-line",
+            "--report-out", str(tmp_path / "report.json")]
+    proc = subprocess.Popen(argv, cwd=ROOT, env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    assert proc.stdout is not None
+    ready, _, _ = select.select([proc.stdout], [], [], 60)
+    assert ready and proc.stdout.readline().strip() == "READY", proc.stderr.read()
+    time.sleep(0.5)  # commands have gone out
+    return proc
+
+
+def last_pitch(path: Path) -> dict[str, float]:
+    codec = Codec.from_dbc()
+    last: dict[str, float] = {}
+    for line in path.read_text().splitlines():
+        arb, data = line.split("#")
+        msg = codec.decode(can.Message(arbitration_id=int(arb, 16), data=bytes.fromhex(data),
+                                       is_extended_id=False)).message
+        if isinstance(msg, Command):
+            last[msg.channel] = msg.value
+    return last
+
+
+@pytest.mark.parametrize("first,second,delay_s,rc", [
+    (signal.SIGINT, signal.SIGINT, 0.001, 130),   # a double Ctrl-C 1 ms apart
+    (signal.SIGINT, signal.SIGTERM, 0.02, 130),   # Ctrl-C, then a kill during the zero sends
+    (signal.SIGTERM, None, 0.0, 143),
+])
+def test_signals_always_leave_pitch_at_zero(first, second, delay_s, rc, tmp_path):
+    proc = start_controller(tmp_path)
+    before = last_pitch(tmp_path / "sent.txt")
+    assert any(v != 0.0 for v in before.values())  # it was commanding pitch
+    proc.send_signal(first)
+    if second is not None:
+        time.sleep(delay_s)
+        proc.send_signal(second)
+    _, err = proc.communicate(timeout=30)
+    assert proc.returncode == rc, err
+    assert "Traceback" not in err
+    last = last_pitch(tmp_path / "sent.txt")
+    assert {ch: last[ch] for ch in PITCH} == {ch: 0.0 for ch in PITCH}  # bearing may stay
+    report = json.loads((tmp_path / "report.json").read_text())
+    assert report["signals"] == (2 if second is not None else 1)
+    assert report["safety"]["armed"] is True
