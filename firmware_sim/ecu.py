@@ -21,6 +21,8 @@ from dphil.protocol.messages import (
     Command,
     Heartbeat,
     Message,
+    NmtCommand,
+    NmtCommandSpecifier,
     NmtState,
     NodeId,
     ThrusterFeedback,
@@ -28,6 +30,16 @@ from dphil.protocol.messages import (
 )
 from dphil.protocol.node import Node
 from dphil.scenario import ProtocolParams, WatchdogParams
+
+
+#: NMT command specifier -> the state it puts a slave in (CiA 301)
+_NMT_TRANSITIONS: dict[int, NmtState] = {
+    NmtCommandSpecifier.START: NmtState.OPERATIONAL,
+    NmtCommandSpecifier.STOP: NmtState.STOPPED,
+    NmtCommandSpecifier.ENTER_PRE_OPERATIONAL: NmtState.PRE_OPERATIONAL,
+    NmtCommandSpecifier.RESET_NODE: NmtState.PRE_OPERATIONAL,
+    NmtCommandSpecifier.RESET_COMMUNICATION: NmtState.PRE_OPERATIONAL,
+}
 
 
 def _state_name(state: int) -> str:
@@ -65,7 +77,11 @@ class ThrusterEcu(Node):
         self.watchdog = watchdog or WatchdogParams()
         self._heard = True  # the controller counts as heard at start-up
         self.controller_state = int(NmtState.OPERATIONAL)  # as its heartbeats last said
+        # this ECU's own NMT state (CANopen slave; it starts itself: OPERATIONAL at power-on)
+        self.nmt_state = int(NmtState.OPERATIONAL)
+        self._bootup_pending = False
         self._state_changed = False
+        self._nmt_event: str | None = None
         self._last_heard_k = 0
         self.failsafe_since: int | None = None
 
@@ -74,12 +90,17 @@ class ThrusterEcu(Node):
         self.allocate_trace(n_steps, {"v_p": 1, "u_p": 1, "thrust_n": 1, "bearing": 1})
 
     def handle(self, msg: Message) -> None:
+        if isinstance(msg, NmtCommand):
+            if msg.node in (0, self.node_id):
+                self._nmt(msg.command)
+            return
         if isinstance(msg, Heartbeat):
             if msg.node == int(NodeId.CONTROLLER):
                 self._controller_heartbeat(msg.state)
             return
-        if self.controller_state != NmtState.OPERATIONAL:
-            return  # a controller that says it is not operational commands nothing
+        if self.controller_state != NmtState.OPERATIONAL or \
+                self.nmt_state != NmtState.OPERATIONAL:
+            return  # a stopped controller commands nothing; a stopped ECU applies nothing
         if isinstance(msg, Command):
             if msg.channel == self.pitch_channel:
                 self.p_target = min(1.0, max(-1.0, msg.value))
@@ -87,6 +108,18 @@ class ThrusterEcu(Node):
             elif msg.channel == self.bearing_channel:
                 self.bearing_target = math.radians(msg.value)
                 self._heard = True
+
+    def _nmt(self, command: int) -> None:
+        """NMT slave (CiA 301): start, stop, pre-operational; a reset sends the boot-up
+        heartbeat and enters PRE-OPERATIONAL (an NMT master must start the node again)."""
+        new = _NMT_TRANSITIONS.get(int(command))
+        if new is None:
+            return  # not an NMT command this slave knows: ignored, as CiA 301 says
+        if command in (NmtCommandSpecifier.RESET_NODE, NmtCommandSpecifier.RESET_COMMUNICATION):
+            self._bootup_pending = True
+        if int(new) != self.nmt_state or self._bootup_pending:
+            self._nmt_event = f"NMT {NmtCommandSpecifier(command).name}: now {new.name}"
+        self.nmt_state = int(new)
 
     def _controller_heartbeat(self, state: int) -> None:
         """CANopen heartbeat consumer: only OPERATIONAL counts as alive; a controller that
@@ -101,6 +134,13 @@ class ThrusterEcu(Node):
     def _watchdog(self, k: int) -> None:
         """Failsafe when the controller is lost: hold, then ramp the pitch to zero."""
         wd = self.watchdog
+        if self._nmt_event is not None:
+            self.event(k, self._nmt_event)
+            self._nmt_event = None
+        if self.nmt_state != NmtState.OPERATIONAL:
+            self._ramp_to_neutral(k, "not OPERATIONAL")  # stopped: no command, pitch neutral
+            self._last_heard_k = k
+            return
         if self._state_changed:
             self._state_changed = False
             self.event(k, f"controller NMT state {_state_name(self.controller_state)}")
@@ -118,19 +158,23 @@ class ThrusterEcu(Node):
                 self.event(k, f"controller lost ({age_s:.2f} s silent): failsafe, holding "
                               f"pitch {self.p_target:+.3f}")
             return
-        if (k - self.failsafe_since) * self.dt >= wd.failsafe_hold_s and (
-                self.p_target != 0.0 or self.u != 0.0):
-            # the failsafe drives the pitch servo itself to neutral: the actual pitch p_h (and
-            # so the thrust) ramps to zero, not just the command, which the backlash-like
-            # hysteresis of eq. (5) would leave with a residual u_p
-            step = wd.failsafe_ramp_per_s * self.dt
-            self.p_target = math.copysign(max(0.0, abs(self.p_target) - step), self.p_target)
-            p_h = signed_sqrt(self.u)
-            p_h = math.copysign(max(0.0, abs(p_h) - step), p_h)
-            self.u = abs(p_h) * p_h
-            if self.p_target == 0.0 and self.u == 0.0:
-                self.p_cmd = self.v = 0.0  # servo at neutral, hysteresis state reset with it
-                self.event(k, "failsafe: pitch ramped to zero")
+        if (k - self.failsafe_since) * self.dt >= wd.failsafe_hold_s:
+            self._ramp_to_neutral(k, "failsafe")
+
+    def _ramp_to_neutral(self, k: int, why: str) -> None:
+        """Drive the pitch servo itself to neutral at the failsafe ramp rate: the actual pitch
+        p_h (and so the thrust) ramps to zero, not just the command, which the backlash-like
+        hysteresis of eq. (5) would leave with a residual u_p."""
+        if self.p_target == 0.0 and self.u == 0.0:
+            return
+        step = self.watchdog.failsafe_ramp_per_s * self.dt
+        self.p_target = math.copysign(max(0.0, abs(self.p_target) - step), self.p_target)
+        p_h = signed_sqrt(self.u)
+        p_h = math.copysign(max(0.0, abs(p_h) - step), p_h)
+        self.u = abs(p_h) * p_h
+        if self.p_target == 0.0 and self.u == 0.0:
+            self.p_cmd = self.v = 0.0  # servo at neutral, hysteresis state reset with it
+            self.event(k, f"{why}: pitch ramped to zero")
 
     @property
     def thrust_n(self) -> float:
@@ -169,7 +213,8 @@ class ThrusterEcu(Node):
         self.status = status
         bearing_deg = math.degrees(self.bearing)
         last = self._last_fb
-        if (
+        operational = self.nmt_state == NmtState.OPERATIONAL  # PDOs only when OPERATIONAL
+        if operational and (
             last is None
             or abs(thrust - last[0]) > self.protocol.feedback_deadband_n
             or abs(bearing_deg - last[1]) > 0.01
@@ -180,8 +225,11 @@ class ThrusterEcu(Node):
             out.append(ThrusterFeedback(self.number, pitch, thrust, bearing_deg, int(status)))
             self._last_fb = (thrust, bearing_deg, int(status))
             self._last_fb_k = k
-        if k % self._hb_every == 0:
-            out.append(Heartbeat(self.node_id, int(NmtState.OPERATIONAL)))
+        if self._bootup_pending:  # after a reset: the boot-up message, then the heartbeats
+            self._bootup_pending = False
+            out.append(Heartbeat(self.node_id, int(NmtState.BOOTUP)))
+        elif k % self._hb_every == 0:
+            out.append(Heartbeat(self.node_id, self.nmt_state))
         tr = self.trace
         if tr and k < len(tr["v_p"]):
             tr["v_p"][k] = self.v

@@ -31,6 +31,7 @@ from dphil.protocol.messages import (
     Command,
     Heartbeat,
     Message,
+    NmtCommand,
     NmtState,
     NodeId,
     PositionMeasurement,
@@ -218,7 +219,7 @@ class _Spec:
                     half_step=abs(scale) / 2,
                     wrap=wrap,
                     modulus=round(360.0 / scale) if wrap else 0,
-                    is_int=sig_name in ("Step", "Status", "State"),
+                    is_int=sig_name in ("Step", "Status", "State", "Command", "Node"),
                     nmt=sig_name == "State",
                 )
             )
@@ -263,6 +264,8 @@ def _bind(cmsg: Any) -> tuple[type, dict[str, Any], dict[str, str]] | None:
         return SimAck, {"node": int(_node_from_name(channel[4:]))}, {"step": "Step"}
     if channel.startswith("hb_"):
         return Heartbeat, {"node": int(_node_from_name(channel[3:]))}, {"state": "State"}
+    if channel == "nmt":
+        return NmtCommand, {}, {"command": "Command", "node": "Node"}
     return None
 
 

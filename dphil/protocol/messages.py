@@ -110,4 +110,24 @@ class Heartbeat:
     state: int
 
 
-Message = Command | ThrusterFeedback | PositionMeasurement | SimSync | SimAck | Heartbeat
+class NmtCommandSpecifier(IntEnum):
+    """CANopen NMT module control commands (CiA 301)."""
+
+    START = 0x01
+    STOP = 0x02
+    ENTER_PRE_OPERATIONAL = 0x80
+    RESET_NODE = 0x81
+    RESET_COMMUNICATION = 0x82
+
+
+@dataclass(frozen=True, slots=True)
+class NmtCommand:
+    """CANopen NMT command ``command`` (a :class:`NmtCommandSpecifier`) to node ``node``
+    (0: every node), sent by the NMT master on COB-ID 0x000."""
+
+    command: int
+    node: int
+
+
+Message = (Command | ThrusterFeedback | PositionMeasurement | SimSync | SimAck | Heartbeat
+           | NmtCommand)

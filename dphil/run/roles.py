@@ -12,6 +12,7 @@ from dphil.protocol.messages import (
     ROLES,
     Command,
     Heartbeat,
+    NmtCommand,
     NodeId,
     PositionMeasurement,
     SimAck,
@@ -74,4 +75,5 @@ def accepted_ids(role: str, codec: Codec) -> set[int]:
         ids.update(codec.ids_of(Command, f"beta{n}"))
         ids.update(codec.ids_of(SimAck, int(NodeId.CONTROLLER)))
         ids.update(codec.ids_of(Heartbeat, int(NodeId.CONTROLLER)))
+        ids.update(codec.ids_of(NmtCommand))  # the ECUs are CANopen NMT slaves
     return ids

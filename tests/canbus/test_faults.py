@@ -137,7 +137,7 @@ def test_parse_values() -> None:
 
 
 @pytest.mark.parametrize("text, fragment", [
-    ("drop:p9:0.05", "unknown channel 'p9' (known: sync, p1, p2"),
+    ("drop:p9:0.05", "unknown channel 'p9' (known: nmt, sync, p1, p2"),
     ("drop:p1:1.5", "probability must be in [0, 1], got 1.5"),
     ("drop:p1:-0.1", "probability must be in [0, 1]"),
     ("drop:p1:nan", "probability must be in [0, 1]"),
