@@ -1,16 +1,29 @@
 """JSON as dphil writes it (summary.json, busload.json, sweep.json, node reports): indented and
-strict, so NaN or Infinity is never written (RFC 8259 has neither; many readers reject them)."""
+strict, so NaN or Infinity is never written (RFC 8259 has neither; many readers reject them):
+a non-finite float, which means "no value", is written as null."""
 
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 from typing import Any
 
 
-def dumps(data: Any) -> str:
-    """``data`` as indented strict JSON; a non-finite float raises ``ValueError``."""
-    return json.dumps(data, indent=2, sort_keys=False, allow_nan=False)
+def strict(data: Any) -> Any:
+    """``data`` with every non-finite float replaced by None (in dicts, lists, tuples)."""
+    if isinstance(data, float):
+        return data if math.isfinite(data) else None
+    if isinstance(data, dict):
+        return {k: strict(v) for k, v in data.items()}
+    if isinstance(data, list | tuple):
+        return [strict(v) for v in data]
+    return data
+
+
+def dumps(data: Any, indent: int | None = 2) -> str:
+    """``data`` as indented strict JSON (non-finite floats as null)."""
+    return json.dumps(strict(data), indent=indent, sort_keys=False, allow_nan=False)
 
 
 def write_json(path: Path, data: Any) -> Path:

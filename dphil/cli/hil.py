@@ -4,13 +4,13 @@ bus-load table at the end."""
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from dataclasses import replace
 from pathlib import Path
 
 from dphil.canbus.faults import fault_argtype
 from dphil.cli.common import add_output_args, add_scenario_args, scenario_or_report
+from dphil.jsonio import dumps
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -65,9 +65,11 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Run the HIL loop and write its outputs."""
+    import can
+
     from dphil.busload.report import format_table, to_json
     from dphil.cli.progress import progress_bar
-    from dphil.errors import SafetyError
+    from dphil.errors import DphilError, SafetyError, UsageError
     from dphil.report.output import write_json, write_run
     from dphil.run.hil import HilOptions, run_hil
 
@@ -103,12 +105,15 @@ def run(args: argparse.Namespace) -> int:
     update, close = progress_bar(sc.run.dt_s, enabled=not quiet, desc="hil")
     try:
         res = run_hil(sc, opts, out, update)
-    except SafetyError as exc:
+    except (SafetyError, UsageError) as exc:
         print(f"dphil hil: {exc}", file=sys.stderr)
         return 2
-    except Exception as exc:  # a node died or timed out: say which, exit non-zero
+    except (DphilError, can.CanError, OSError) as exc:  # a node died, timed out, a bus failed
         print(f"dphil hil: {exc}", file=sys.stderr)
         return 1
+    except KeyboardInterrupt:
+        print("dphil hil: interrupted; nodes stopped, nothing written", file=sys.stderr)
+        return 130
     finally:
         close()
     summary = write_run(res.run, out, plots=not args.no_plots, extra=res.summary())
@@ -119,7 +124,7 @@ def run(args: argparse.Namespace) -> int:
 
         write_report(out)
     if args.json:
-        print(json.dumps(summary, indent=2))
+        print(dumps(summary))
     elif not args.quiet:
         from dphil.cli.simulate import print_summary
 

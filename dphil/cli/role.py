@@ -8,7 +8,6 @@ to a real bus, e.g. dphil's controller against real thruster ECUs.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from pathlib import Path
@@ -17,6 +16,7 @@ from typing import Any
 from dphil.cli.common import add_scenario_args, scenario_from_args
 from dphil.config import ConfigError
 from dphil.control.triggers import policy_name
+from dphil.jsonio import dumps
 from dphil.run.traces import save_trace
 
 EXIT_OK, EXIT_ERROR, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
@@ -267,7 +267,7 @@ def _write_outputs(role: str, args: argparse.Namespace, node: Any, port: Any, bu
     if args.mode == "realtime":
         report["lateness"] = lateness_stats(port.stats.lateness_s)
     if args.report_out:
-        Path(args.report_out).write_text(json.dumps(report, indent=1) + "\n")
+        Path(args.report_out).write_text(dumps(report, indent=1) + "\n")
     if args.trace_out:
         save_trace(node, Path(args.trace_out))
 

@@ -9,170 +9,40 @@ processes get PR_SET_PDEATHSIG, so they die with the orchestrator: no orphans.
 from __future__ import annotations
 
 import contextlib
-import ctypes
 import logging
 import os
-import runpy
 import select
-import signal
 import subprocess
 import sys
 import time
-import traceback
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import IO, Any, Literal, NoReturn, Protocol
+from typing import Any, Literal
 
-from dphil.errors import RunError
+from dphil.errors import RunError, UsageError
+from dphil.run.fork import ChildProcess, ForkedProcess, die_with_parent
 from dphil.run.roles import ROLES
 
 log = logging.getLogger(__name__)
-
-_PR_SET_PDEATHSIG = 1
 
 
 class NodeFailure(RunError):
     """A node process exited with an error or was killed."""
 
-    def __init__(self, role: str, returncode: int, stderr_tail: str) -> None:
-        how = (f"killed by signal {-returncode}" if returncode < 0
-               else f"exited with code {returncode}")
+    def __init__(self, role: str, returncode: int, stderr_tail: str, how: str = "") -> None:
+        how = how or (f"killed by signal {-returncode}" if returncode < 0
+                      else f"exited with code {returncode}")
         super().__init__(f"node {role} {how}" + (f"; its last words: {stderr_tail}"
                                                   if stderr_tail else ""))
         self.role = role
         self.returncode = returncode
 
 
-def _die_with_parent() -> None:  # runs in the child between fork and exec
-    try:
-        libc = ctypes.CDLL("libc.so.6", use_errno=True)
-        libc.prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
-    except OSError:
-        pass
-
-
 Launch = Literal["fork", "exec"]
 
 
-class ChildProcess(Protocol):
-    """What the group needs of a child: the part of ``subprocess.Popen`` it uses."""
-
-    pid: int
-    stdout: IO[str] | None
-
-    def poll(self) -> int | None: ...
-    def wait(self, timeout: float | None = None) -> int: ...
-    def terminate(self) -> None: ...
-    def kill(self) -> None: ...
-
-
-class ForkedProcess:
-    """A node forked from this process, which has already imported dphil, numpy, python-can
-    and cantools: a forked node starts in milliseconds where a fresh interpreter spends
-    seconds importing (20 s under QEMU's TCG).  The child runs the same entry point as the
-    exec launcher (``python -m MODULE ARGS``) through :func:`runpy.run_module`.  With
-    ``gated``, the child waits until :meth:`release` before it runs (the plant starts last)."""
-
-    def __init__(self, argv: list[str], stderr_path: Path, env: dict[str, str] | None = None,
-                 gated: bool = False) -> None:
-        if argv[1:2] != ["-m"]:
-            raise ValueError(f"fork launcher needs a 'python -m MODULE' command, not {argv}")
-        module, args = argv[2], argv[3:]
-        out_r, out_w = os.pipe()
-        gate_r, gate_w = os.pipe() if gated else (-1, -1)
-        err_fd = os.open(stderr_path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
-        sys.stdout.flush()
-        sys.stderr.flush()
-        pid = os.fork()
-        if pid == 0:  # the child never returns from here
-            os.close(out_r)
-            if gate_w >= 0:
-                os.close(gate_w)
-            if env is not None:
-                os.environ.clear()
-                os.environ.update(env)
-            _child(module, args, out_w, err_fd, gate_r)
-        os.close(out_w)
-        os.close(err_fd)
-        if gate_r >= 0:
-            os.close(gate_r)
-        self.pid = pid
-        self.stdout: IO[str] | None = os.fdopen(out_r, "r")
-        self._gate = gate_w
-        self.returncode: int | None = None
-
-    def release(self) -> None:
-        """Let a gated child run."""
-        if self._gate >= 0:
-            os.write(self._gate, b"g")
-            os.close(self._gate)
-            self._gate = -1
-
-    def _reap(self, flags: int) -> int | None:
-        if self.returncode is None:
-            try:
-                pid, status = os.waitpid(self.pid, flags)
-            except ChildProcessError:
-                return self.returncode
-            if pid == self.pid:
-                self.returncode = os.waitstatus_to_exitcode(status)
-        return self.returncode
-
-    def poll(self) -> int | None:
-        return self._reap(os.WNOHANG)
-
-    def wait(self, timeout: float | None = None) -> int:
-        deadline = None if timeout is None else time.monotonic() + timeout
-        while (rc := self.poll()) is None:
-            if deadline is not None and time.monotonic() > deadline:
-                raise subprocess.TimeoutExpired(f"pid {self.pid}", timeout or 0.0)
-            time.sleep(0.01)
-        return rc
-
-    def _signal(self, sig: int) -> None:
-        if self.poll() is None:
-            with contextlib.suppress(ProcessLookupError):
-                os.kill(self.pid, sig)
-
-    def terminate(self) -> None:
-        self._signal(signal.SIGTERM)
-
-    def kill(self) -> None:
-        self._signal(signal.SIGKILL)
-
-
-def _child(module: str, args: list[str], out_fd: int, err_fd: int, gate_fd: int) -> NoReturn:
-    """In a forked child: stdout to the pipe, stderr to the file, default signal handlers,
-    wait at the gate, then ``python -m module args`` in this interpreter; never returns."""
-    code = 1
-    try:
-        _die_with_parent()
-        for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGCHLD, signal.SIGPIPE):
-            signal.signal(sig, signal.SIG_DFL)
-        null = os.open(os.devnull, os.O_RDONLY)
-        os.dup2(null, 0)
-        os.dup2(out_fd, 1)
-        os.dup2(err_fd, 2)
-        sys.stdin = open(0, closefd=False)  # noqa: SIM115 - the child's lifetime
-        sys.stdout = open(1, "w", buffering=1, closefd=False)  # noqa: SIM115
-        sys.stderr = open(2, "w", buffering=1, closefd=False)  # noqa: SIM115
-        if gate_fd >= 0 and os.read(gate_fd, 1) != b"g":
-            os._exit(1)  # the orchestrator went away before releasing us
-        sys.argv = [module, *args]
-        try:
-            runpy.run_module(module, run_name="__main__", alter_sys=True)
-            code = 0
-        except SystemExit as exc:
-            code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
-        except BaseException:
-            traceback.print_exc()
-            code = 1
-    finally:
-        try:
-            sys.stdout.flush()
-            sys.stderr.flush()
-        finally:
-            os._exit(code)
+class NodeTimeout(RunError, TimeoutError):
+    """Nodes did not get ready, or did not finish, in time."""
 
 
 @dataclass
@@ -213,7 +83,7 @@ class ProcessGroup:
             with open(err, "w") as err_file:  # the child keeps its own descriptor
                 proc = subprocess.Popen(
                     argv, stdout=subprocess.PIPE, stderr=err_file, text=True, env=env,
-                    preexec_fn=_die_with_parent,
+                    preexec_fn=die_with_parent,
                 )
         (self.workdir / f"{role}.pid").write_text(f"{proc.pid}\n")
         np_ = NodeProcess(role, proc, err)
@@ -221,24 +91,34 @@ class ProcessGroup:
         return np_
 
     def wait_ready(self, procs: list[NodeProcess], timeout_s: float) -> None:
-        """Block until each of ``procs`` printed READY; a process dying first is a failure."""
+        """Block until each of ``procs`` printed a READY line; a process that dies or ends
+        its output first is a failure.  Reads the pipes unbuffered (os.read), so that a READY
+        arriving in one write with other lines is never left unseen in a buffer."""
         deadline = time.monotonic() + timeout_s
         pending = {p.proc.stdout.fileno(): p for p in procs if p.proc.stdout}
+        partial = dict.fromkeys(pending, b"")
         while pending:
             self.check()
             left = deadline - time.monotonic()
             if left <= 0:
                 roles = ", ".join(p.role for p in pending.values())
-                raise TimeoutError(f"nodes not ready within {timeout_s:g} s: {roles}")
+                raise NodeTimeout(f"nodes not ready within {timeout_s:g} s: {roles}")
             readable, _, _ = select.select(list(pending), [], [], min(left, 0.2))
             for fd in readable:
                 p = pending[fd]
-                line = p.proc.stdout.readline()  # type: ignore[union-attr]
-                if line.strip() == "READY":
+                chunk = os.read(fd, 65536)
+                if not chunk:  # EOF before READY: it ended or closed its output
+                    if p.proc.poll() is None:
+                        with contextlib.suppress(subprocess.TimeoutExpired):
+                            p.proc.wait(timeout=5.0)
+                    self.check()
+                    raise NodeFailure(p.role, p.proc.poll() or 0, p.stderr_tail(),
+                                      "ended its output before READY")
+                lines = (partial[fd] + chunk).split(b"\n")
+                partial[fd] = lines.pop()
+                if any(line.strip() == b"READY" for line in lines):
                     p.ready = True
                     del pending[fd]
-                elif line == "":  # EOF: it died
-                    self.check()
 
     def check(self) -> None:
         """Raise NodeFailure if any node exited with an error."""
@@ -256,7 +136,7 @@ class ProcessGroup:
             if all(p.proc.poll() is not None for p in self.procs):
                 return
             if deadline is not None and time.monotonic() > deadline:
-                raise TimeoutError("nodes still running at the deadline: " + ", ".join(
+                raise NodeTimeout("nodes still running at the deadline: " + ", ".join(
                     p.role for p in self.procs if p.proc.poll() is None))
             if on_poll is not None:
                 on_poll()
@@ -275,6 +155,8 @@ class ProcessGroup:
                 p.proc.kill()
                 p.proc.wait()
         for p in self.procs:
+            if isinstance(p.proc, ForkedProcess):
+                p.proc.close_gate()
             if p.proc.stdout:
                 p.proc.stdout.close()
         return [p.role for p in alive]
@@ -316,7 +198,7 @@ def run_processes(sc: Any, opts: Any, out: Path | None, progress: Any, seed: int
     from dphil.scenario import save_scenario
 
     if opts.interface != "socketcan":
-        raise ValueError("one process per node needs --interface socketcan (the virtual bus "
+        raise UsageError("one process per node needs --interface socketcan (the virtual bus "
                          "works within one process only)")
     if seed is not None:
         sc = replace(sc, run=replace(sc.run, seed=seed))
@@ -324,6 +206,12 @@ def run_processes(sc: Any, opts: Any, out: Path | None, progress: Any, seed: int
     out = out or Path("out") / "hil"
     work = out / "nodes"
     work.mkdir(parents=True, exist_ok=True)
+    for stale in work.glob("*.pid"):  # from an earlier run in the same directory
+        stale.unlink()
+    if opts.launch == "fork" and (opts.python or any(k.startswith("PYTHON")
+                                                     for k in opts.extra_env)):
+        raise UsageError("a forked node runs in this interpreter: an other interpreter or "
+                         "PYTHON* variables need launch='exec' (--launch exec)")
     scenario_file = save_scenario(sc, work / "scenario.json")
     python = opts.python or sys.executable
     launch: Launch = opts.launch

@@ -56,9 +56,29 @@ def test_role_argv(tmp_path):
 
 
 NODE_MODULE = """
-import os, sys, time
-print("READY", flush=True)
+import atexit, logging, os, sys, threading, time
 mode = sys.argv[1]
+if mode == "early-exit":
+    sys.exit(0)
+if mode == "two-lines":
+    sys.stdout.write("hello\\nREADY\\n")
+    sys.stdout.flush()
+    time.sleep(60)
+print("READY", flush=True)
+if mode == "fds":
+    sys.stderr.write(" ".join(sorted(os.listdir("/proc/self/fd"), key=int)) + "\\n")
+    sys.exit(0)
+if mode == "message":
+    sys.exit("fatal: the message a user must see")
+if mode == "logging":
+    logging.getLogger("x").warning("child warning")
+    logging.getLogger("x").info("child info")
+    sys.exit(0)
+if mode == "atexit":
+    out = sys.argv[2]
+    atexit.register(lambda: open(out + ".atexit", "w").close())
+    threading.Thread(target=lambda: (time.sleep(0.3), open(out + ".thread", "w").close())).start()
+    sys.exit(0)
 if mode == "env":
     sys.stderr.write(os.environ.get("DPHIL_TEST_VALUE", "unset") + "\\n")
     sys.exit(0)
@@ -119,3 +139,70 @@ def test_gated_fork_waits_for_release(tmp_path, node_module):
 def test_fork_launcher_needs_a_module_command(tmp_path):
     with pytest.raises(ValueError, match="python -m MODULE"):
         ProcessGroup(tmp_path).start("ecu1", [sys.executable, "-c", "pass"], launch="fork")
+
+
+def test_forked_node_sees_only_its_own_descriptors(tmp_path, node_module):
+    g = ProcessGroup(tmp_path)
+    a = g.start("ecu1", [*node_module, "sleep"], launch="fork")
+    b = g.start("plant", [*node_module, "sleep"], launch="fork", gated=True)
+    c = g.start("ecu2", [*node_module, "fds"], launch="fork")  # forked after a and b
+    g.wait_ready([a, c], timeout_s=20)
+    assert c.proc.wait(timeout=20) == 0
+    # /proc/self/fd lists the descriptor os.listdir itself opened: 0-2 and that one
+    assert len(c.stderr_tail().split()) == 4, c.stderr_tail()
+    b.proc.release()
+    g.wait_ready([b], timeout_s=20)
+    g.stop()
+
+
+def test_forked_node_exit_message_is_printed(tmp_path, node_module):
+    g = ProcessGroup(tmp_path)
+    p = g.start("ecu1", [*node_module, "message"], launch="fork")
+    g.wait_ready([p], timeout_s=20)
+    with pytest.raises(NodeFailure, match="fatal: the message a user must see"):
+        g.wait_all(timeout_s=20)
+    g.stop()
+
+
+def test_forked_node_logs_to_its_own_stderr(tmp_path, node_module, caplog):
+    import logging
+
+    caplog.set_level(logging.INFO)  # the parent captures INFO: the child must not inherit it
+    g = ProcessGroup(tmp_path)
+    p = g.start("ecu1", [*node_module, "logging"], launch="fork")
+    g.wait_ready([p], timeout_s=20)
+    assert p.proc.wait(timeout=20) == 0
+    assert p.stderr_tail() == "child warning"
+    assert "child" not in caplog.text
+    g.stop()
+
+
+def test_forked_node_runs_atexit_and_waits_for_its_threads(tmp_path, node_module):
+    g = ProcessGroup(tmp_path)
+    p = g.start("ecu1", [*node_module, "atexit", str(tmp_path / "mark")], launch="fork")
+    g.wait_ready([p], timeout_s=20)
+    assert p.proc.wait(timeout=20) == 0
+    assert (tmp_path / "mark.atexit").exists() and (tmp_path / "mark.thread").exists()
+    g.stop()
+
+
+@pytest.mark.parametrize("launch", ["fork", "exec"])
+def test_ready_after_another_line_in_one_write(tmp_path, node_module, launch):
+    argv = [*node_module, "two-lines"] if launch == "fork" else [
+        sys.executable, "-c", "import sys, time; sys.stdout.write('hello\\nREADY\\n'); "
+        "sys.stdout.flush(); time.sleep(60)"]
+    g = ProcessGroup(tmp_path)
+    p = g.start("ecu1", argv, launch=launch)
+    g.wait_ready([p], timeout_s=20)
+    assert p.ready
+    g.stop()
+
+
+def test_node_ending_before_ready_fails_at_once(tmp_path, node_module):
+    g = ProcessGroup(tmp_path)
+    p = g.start("ecu1", [*node_module, "early-exit"], launch="fork")
+    t0 = time.monotonic()
+    with pytest.raises(NodeFailure, match="ecu1 ended its output before READY"):
+        g.wait_ready([p], timeout_s=20)
+    assert time.monotonic() - t0 < 5.0
+    g.stop()

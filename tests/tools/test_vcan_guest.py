@@ -214,3 +214,35 @@ def test_calibration_prints_seconds_and_ratio() -> None:
                          text=True, env=env, check=True).stdout.split()
     seconds, ratio = float(out[0]), float(out[1])
     assert seconds > 0 and ratio == pytest.approx(seconds / 0.0001, rel=0.01)
+
+
+@pytest.mark.parametrize("cwd", ["/tmp/it's dir", "/tmp/a b", '/tmp/q"uote', "/tmp/$(x)"])
+def test_command_script_quotes_odd_working_directories(cwd: str) -> None:
+    script = vg.command_script(["true"], {"A": "1"}, cwd, sys.executable, "/s")
+    subprocess.run(["sh", "-n", "-c", script], check=True)
+
+
+@pytest.mark.parametrize("content", ["1.0 abc", "1.0 nan", "1.0 inf", "failed", "1.0 -3", ""])
+def test_a_bad_speed_file_stops_the_run_as_a_tool_failure(tmp_path: Path, content: str) -> None:
+    (tmp_path / vg.SPEED_FILE).write_text(content)
+    watch = vg.Watch(vg.Limits(), tmp_path, "tcg", quiet=True)
+    stop = watch.check(10.0, {vg.MARK_READY: 0.0}, 0.0)
+    assert stop is not None and stop[1] == vg.EXIT_TOOL and "could not measure" in stop[0]
+
+
+def test_a_fast_enough_guest_gets_a_scaled_deadline(tmp_path: Path) -> None:
+    ref = vg.REFERENCE_SLOWDOWN
+    (tmp_path / vg.SPEED_FILE).write_text(f"1.0 {2 * ref}")
+    watch = vg.Watch(vg.Limits(budget_s=100.0), tmp_path, "tcg", quiet=True)
+    assert watch.check(10.0, {vg.MARK_READY: 0.0}, 0.0) is None
+    assert watch.deadline_s == 200.0
+    assert watch.check(150.0, {vg.MARK_READY: 0.0}, 0.0) is None
+    stop = watch.check(211.0, {vg.MARK_READY: 0.0}, 0.0)
+    assert stop is not None and stop[1] == vg.EXIT_TIMEOUT
+
+
+@pytest.mark.parametrize("flag", ["--budget", "--timeout", "--max-slowdown"])
+@pytest.mark.parametrize("value", ["-1", "0", "nan"])
+def test_non_positive_limits_are_refused(flag: str, value: str) -> None:
+    with pytest.raises(SystemExit):
+        vg.parse_args([flag, value, "--", "true"])

@@ -7,9 +7,8 @@ from __future__ import annotations
 
 import json
 import os
-import signal
-import threading
-import time
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -93,25 +92,34 @@ def _alive(pid: int) -> bool:
     return state != "Z"
 
 
+KILLER = """
+import os, signal, sys, time
+workdir, wait_s, settle_s = sys.argv[1], float(sys.argv[2]), float(sys.argv[3])
+deadline = time.monotonic() + wait_s
+while time.monotonic() < deadline:
+    try:
+        pid = int(open(os.path.join(workdir, "ecu1.pid")).read())
+        open(os.path.join(workdir, "plant.pid")).close()
+    except (OSError, ValueError):
+        time.sleep(0.05)
+        continue
+    time.sleep(settle_s)  # let the run get going
+    os.kill(pid, signal.SIGKILL)
+    sys.exit(0)
+sys.exit(1)
+"""
+
+
 def test_killed_node_stops_the_run(artefact_dir: Path) -> None:
     sc = load_scenario("paper", ["run.duration_s=600.0"])
     out = artefact_dir / "killed"
     workdir = out / "nodes"
-
-    def killer() -> None:
-        deadline = time.monotonic() + WAIT_S
-        while time.monotonic() < deadline:
-            if (workdir / "plant.pid").exists() and (workdir / "ecu1.pid").exists():
-                time.sleep(0.2 * SLOWDOWN)  # let the run get going
-                os.kill(int((workdir / "ecu1.pid").read_text()), signal.SIGKILL)
-                return
-            time.sleep(0.05)
-
-    th = threading.Thread(target=killer, daemon=True)
-    th.start()
+    # the killer is a process, not a thread: nothing may run beside the orchestrator's forks
+    killer = subprocess.Popen([sys.executable, "-c", KILLER, str(workdir), str(WAIT_S),
+                               str(0.2 * SLOWDOWN)])
     with pytest.raises(NodeFailure, match="node ecu1 killed by signal 9"):
         run_hil(sc, opts(processes=True), out)
-    th.join(5)
+    assert killer.wait(timeout=WAIT_S) == 0
     pids = [int(f.read_text()) for f in workdir.glob("*.pid")]
     assert len(pids) == 8
     assert [p for p in pids if _alive(p)] == []  # no orphan node process left
