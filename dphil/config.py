@@ -11,16 +11,69 @@ import dataclasses
 import math
 import types
 import typing
-from collections.abc import Mapping
+from collections.abc import Callable, Iterable, Mapping
 from typing import Any, TypeVar
 
 from dphil.errors import ConfigError
 
-__all__ = ["ConfigError", "apply_override", "from_mapping", "parse_override", "to_dict"]
+__all__ = [
+    "ConfigError",
+    "FieldError",
+    "apply_override",
+    "from_mapping",
+    "parse_override",
+    "require",
+    "show",
+    "to_dict",
+]
 
 T = TypeVar("T")
 
 
+class FieldError(ValueError):
+    """A field of a parameter dataclass holds a value that is not allowed.
+
+    Raised by the dataclasses' ``__post_init__`` checks (see :func:`require`); ``key`` is the
+    field's name (or a dotted key below the dataclass), ``allowed`` says what is allowed.
+    :func:`from_mapping` turns it into a :class:`ConfigError` naming the file and the dotted key
+    from the root, so the message reads ``FILE: run.dt_s = 100.0: must be ...``.
+    """
+
+    def __init__(self, key: str, value: Any, allowed: str) -> None:
+        super().__init__(f"{key} = {show(value)}: {allowed}")
+        self.key = key
+        self.value = value
+        self.allowed = allowed
+
+
+def show(value: Any) -> str:
+    """A value as the user would write it in TOML (tuples as arrays, floats by repr)."""
+    if isinstance(value, tuple | list):
+        return "[" + ", ".join(show(v) for v in value) + "]"
+    return repr(value)
+
+
+def require(obj: Any, names: str | Iterable[str], ok: Callable[[Any], bool],
+            allowed: str) -> None:
+    """Raise :class:`FieldError` unless ``ok(v)`` holds for field ``name`` of ``obj`` (for every
+    element of a tuple field).  A float that is not finite never passes, so NaN and inf are
+    refused also when the dataclass is built in Python rather than from a file."""
+    for name in [names] if isinstance(names, str) else names:
+        value = getattr(obj, name)
+        items = value if isinstance(value, tuple) else (value,)
+        for v in items:
+            if (isinstance(v, float) and not math.isfinite(v)) or not ok(v):
+                raise FieldError(name, value, allowed)
+
+
+def _child(where: str, name: str) -> str:
+    """The location of key ``name`` under ``where``: ``FILE: a.b`` (a ``where`` ending in ':' is
+    the root of a file) or ``where.name``."""
+    return f"{where} {name}" if where.endswith(":") else f"{where}.{name}"
+
+
+def _here(where: str) -> str:
+    return where.removesuffix(":")
 
 
 def _type_name(tp: Any) -> str:
@@ -62,7 +115,7 @@ def _convert(value: Any, tp: Any, where: str) -> Any:
         if isinstance(value, bool) or not isinstance(value, int | float):
             raise ConfigError(f"{where}: expected a number, got {type(value).__name__} {value!r}")
         if not math.isfinite(value):
-            raise ConfigError(f"{where}: must be finite, got {value!r}")
+            raise ConfigError(f"{where} = {value!r}: must be a finite number")
         return float(value)
     if tp is int:
         if isinstance(value, bool) or not isinstance(value, int):
@@ -85,23 +138,33 @@ def _convert(value: Any, tp: Any, where: str) -> Any:
 
 
 def from_mapping(cls: type[T], data: Mapping[str, Any], where: str) -> T:
-    """Build dataclass ``cls`` from ``data``; missing keys take defaults, unknown keys fail."""
+    """Build dataclass ``cls`` from ``data``; missing keys take defaults, unknown keys fail.
+
+    ``where`` names ``data`` in error messages: a dotted key (``s.toml.faults``), or a file
+    followed by ':' (``paper.toml:``) for a file's top level, so that a key below it reads
+    ``paper.toml: run.dt_s``.  A :class:`FieldError` from ``__post_init__`` becomes a
+    :class:`ConfigError` with the key under ``where``, the value and what is allowed.
+    """
+    if not isinstance(data, Mapping):
+        raise ConfigError(f"{_here(where)}: expected a table, got {type(data).__name__}")
     hints = typing.get_type_hints(cls)
     fields = {f.name: f for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
     unknown = sorted(set(data) - set(fields))
     if unknown:
         raise ConfigError(
-            f"{where}: unknown key {unknown[0]!r} (known: {', '.join(sorted(fields))})"
+            f"{_here(where)}: unknown key {unknown[0]!r} (known: {', '.join(sorted(fields))})"
         )
     kwargs = {}
     for name, value in data.items():
-        kwargs[name] = _convert(value, hints[name], f"{where}.{name}")
+        kwargs[name] = _convert(value, hints[name], _child(where, name))
     try:
         obj = cls(**kwargs)
     except TypeError as exc:  # a required field missing
-        raise ConfigError(f"{where}: {exc}") from None
+        raise ConfigError(f"{_here(where)}: {exc}") from None
+    except FieldError as exc:  # __post_init__ validation, naming the field
+        raise ConfigError(f"{_child(where, exc.key)} = {show(exc.value)}: {exc.allowed}") from None
     except ValueError as exc:  # __post_init__ validation
-        raise ConfigError(f"{where}: {exc}") from None
+        raise ConfigError(f"{_here(where)}: {exc}") from None
     return obj
 
 

@@ -13,14 +13,33 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from dphil.canbus.faults import FaultParams
-from dphil.config import ConfigError, apply_override, from_mapping, parse_override, to_dict
+from dphil.canbus.faultspec import FaultParams
+from dphil.config import (
+    ConfigError,
+    FieldError,
+    apply_override,
+    from_mapping,
+    parse_override,
+    require,
+    to_dict,
+)
 from dphil.control.backstepping import ControllerParams
 from dphil.control.observer import ObserverParams
 from dphil.control.triggers import TriggerParams
 from dphil.model.environment import EnvironmentParams
 from dphil.model.ship import ShipParams
 from dphil.model.thrusters import ThrusterParams
+
+# Bounds of a run where the paper is silent (it runs 300 s at a fixed 0.01-s step); the reasons
+# are in docs/paper-notes.md, section 12.
+DT_MIN_S = 1e-4  #: shortest step: 100x finer than the paper's
+DT_MAX_S = 1.0  #: longest step (the observer and adaptation gains may demand a shorter one)
+MAX_STEPS = 10_000_000  #: longest run in steps: ~0.4 kB of traces per step, ~4 GB at the bound
+SEED_LIMIT = 2**32  #: seeds are 0 <= seed < 2**32 (numpy's 32-bit seed words; one per run)
+POSITION_LIMIT_M = 1e6  #: |x|, |y| of eta_d and eta0
+HEADING_LIMIT_DEG = 360.0  #: |psi| of eta_d and eta0
+SPEED_LIMIT_MPS = 50.0  #: |u|, |v| of nu0 (faster than any ship)
+YAW_RATE_LIMIT_DEG_S = 90.0  #: |r| of nu0
 
 
 @dataclass(frozen=True)
@@ -35,8 +54,36 @@ class RunParams:
     nu0: tuple[float, float, float] = (0.0, 0.0, 0.0)  # m/s, m/s, deg/s
 
     def __post_init__(self) -> None:
-        if self.dt_s <= 0.0 or self.duration_s <= 0.0:
-            raise ValueError("duration_s and dt_s must be > 0")
+        require(self, "duration_s", lambda x: x > 0.0, "must be a finite number > 0 s")
+        require(self, "dt_s", lambda x: DT_MIN_S <= x <= DT_MAX_S,
+                f"must be in [{DT_MIN_S:g}, {DT_MAX_S:g}] s (the paper's step is 0.01 s)")
+        require(self, "seed", lambda x: 0 <= x < SEED_LIMIT,
+                "must be an integer with 0 <= seed < 2**32 (numpy's seed range)")
+        steps = self.duration_s / self.dt_s
+        if steps > MAX_STEPS:
+            raise FieldError("duration_s", self.duration_s,
+                             f"gives {steps:.3g} steps of dt_s = {self.dt_s:g} s; at most "
+                             f"{MAX_STEPS:,} steps (duration_s / dt_s) are allowed (each step "
+                             "keeps ~0.4 kB of traces: ~4 GB at the bound)")
+        if self.n_steps < 2:
+            raise FieldError("dt_s", self.dt_s,
+                             f"too long for duration_s = {self.duration_s:g} s: it gives "
+                             f"{self.n_steps} step(s) (round(duration_s / dt_s)); a run needs "
+                             "at least 2")
+        for name in ("eta_d", "eta0"):
+            x, y, psi = getattr(self, name)
+            if not (abs(x) <= POSITION_LIMIT_M and abs(y) <= POSITION_LIMIT_M
+                    and abs(psi) <= HEADING_LIMIT_DEG):
+                raise FieldError(name, getattr(self, name),
+                                 f"must be [x m, y m, heading deg] with |x|, |y| <= "
+                                 f"{POSITION_LIMIT_M:g} m and |heading| <= "
+                                 f"{HEADING_LIMIT_DEG:g} deg")
+        u, v, r = self.nu0
+        if not (abs(u) <= SPEED_LIMIT_MPS and abs(v) <= SPEED_LIMIT_MPS
+                and abs(r) <= YAW_RATE_LIMIT_DEG_S):
+            raise FieldError("nu0", self.nu0,
+                             f"must be [u m/s, v m/s, r deg/s] with |u|, |v| <= "
+                             f"{SPEED_LIMIT_MPS:g} m/s and |r| <= {YAW_RATE_LIMIT_DEG_S:g} deg/s")
 
     @property
     def n_steps(self) -> int:
@@ -53,6 +100,11 @@ class ProtocolParams:
     feedback_period_s: float = 1.0  # and at least this often
     heartbeat_period_s: float = 1.0  # CANopen producer heartbeat time (0x1017)
 
+    def __post_init__(self) -> None:
+        require(self, ("measurement_period_s", "feedback_period_s", "heartbeat_period_s"),
+                lambda x: x > 0.0, "must be > 0 s")
+        require(self, "feedback_deadband_n", lambda x: x >= 0.0, "must be >= 0 N")
+
 
 @dataclass(frozen=True)
 class WatchdogParams:
@@ -66,12 +118,10 @@ class WatchdogParams:
     thrust_timeout_s: float = 2.5  # plant: a thruster silent this long produces no thrust
 
     def __post_init__(self) -> None:
-        for name in ("controller_timeout_s", "feedback_timeout_s", "measurement_timeout_s",
-                     "thrust_timeout_s", "failsafe_ramp_per_s"):
-            if getattr(self, name) <= 0.0:
-                raise ValueError(f"{name} must be > 0")
-        if self.failsafe_hold_s < 0.0:
-            raise ValueError("failsafe_hold_s must be >= 0")
+        require(self, ("controller_timeout_s", "feedback_timeout_s", "measurement_timeout_s",
+                       "thrust_timeout_s", "failsafe_ramp_per_s"), lambda x: x > 0.0,
+                "must be > 0")
+        require(self, "failsafe_hold_s", lambda x: x >= 0.0, "must be >= 0 s")
 
 
 @dataclass(frozen=True)
@@ -97,6 +147,20 @@ class Scenario:
             raise ValueError(
                 "thrusters: need 6 thrusters, No.6 the only azimuth (channels p1..p6, beta6)"
             )
+        self._check_step_stability()
+
+    def _check_step_stability(self) -> None:
+        """run.dt_s must be shorter than the step at which an explicit Euler update of the
+        observer (12), the weight law (22) or the lambda-hat law (33) diverges (beyond it the
+        run ends in NaN, or lambda-hat silently grows to 1e200 while the pitch saturates)."""
+        dt = self.run.dt_s
+        for limit, gains in (self.observer.euler_step_limit(),
+                             self.controller.euler_step_limit()):
+            if dt >= limit:
+                raise FieldError("run.dt_s", dt,
+                                 f"must be < {limit:.3g} s: with {gains} the explicit Euler "
+                                 "step diverges at or above it; shorten the step or lower the "
+                                 "gains")
 
 
 def scenario_dir() -> Path:
@@ -111,6 +175,9 @@ def scenario_dir() -> Path:
 def scenario_path(name_or_path: str) -> Path:
     """Resolve a scenario name (``paper``) or a path to a TOML file."""
     p = Path(name_or_path)
+    if p.is_dir():
+        raise ConfigError(f"scenario {name_or_path!r} is a directory, not a scenario file "
+                          "(a .toml file, a .json file written by dphil, or a scenario name)")
     if p.suffix in (".toml", ".json") or p.is_file():
         if not p.is_file():
             raise ConfigError(f"scenario file {p} does not exist")
@@ -133,17 +200,35 @@ def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
+def _text(path: Path) -> str:
+    """The file's text; a file that cannot be read or is not UTF-8 is a ConfigError."""
+    try:
+        raw = path.read_bytes()
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read the scenario file: {exc.strerror}") from None
+    try:
+        return raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        line = raw.count(b"\n", 0, exc.start) + 1
+        raise ConfigError(f"{path}: not UTF-8 text (byte 0x{raw[exc.start]:02x} at offset "
+                          f"{exc.start}, line {line}); scenario files must be UTF-8") from None
+
+
 def _read(path: Path, seen: tuple[Path, ...] = ()) -> dict[str, Any]:
     """A scenario file as a dict, with ``extends = "paper"`` (or a path) resolved."""
-    data: dict[str, Any]
+    data: Any
+    text = _text(path)
     if path.suffix == ".json":  # a resolved scenario written by save_scenario
         try:
-            data = json.loads(path.read_text())
+            data = json.loads(text)
         except json.JSONDecodeError as exc:
             raise ConfigError(f"{path}: {exc}") from None
+        if not isinstance(data, dict):
+            raise ConfigError(f"{path}: the top level must be a JSON object (the scenario's "
+                              f"tables), got a JSON {_json_kind(data)}")
     else:
         try:
-            data = tomllib.loads(path.read_text())
+            data = tomllib.loads(text)
         except tomllib.TOMLDecodeError as exc:
             raise ConfigError(f"{path}: {exc}") from None
     parent = data.pop("extends", None)
@@ -159,6 +244,21 @@ def _read(path: Path, seen: tuple[Path, ...] = ()) -> dict[str, Any]:
     return _merge(base, data)
 
 
+def _json_kind(value: Any) -> str:
+    kinds = {list: "array", str: "string", bool: "boolean", int: "number", float: "number"}
+    return "null" if value is None else kinds.get(type(value), type(value).__name__)
+
+
+def _blamed(exc: ConfigError, root: str, overrides: list[tuple[list[str], str]]) -> ConfigError:
+    """``exc``, saying which ``--set`` gave the value if one set the key its message names."""
+    msg = str(exc)
+    for keys, text in reversed(overrides):
+        key = f"{root} {'.'.join(keys)}"
+        if msg.startswith(key) and msg[len(key):len(key) + 1] in ("", " ", ".", "[", ":"):
+            return ConfigError(f"{msg} (from --set {text})")
+    return exc
+
+
 def load_scenario(name_or_path: str = "paper", overrides: list[str] | None = None) -> Scenario:
     """Load a scenario file, apply ``KEY=VALUE`` overrides, validate into a :class:`Scenario`.
 
@@ -167,11 +267,17 @@ def load_scenario(name_or_path: str = "paper", overrides: list[str] | None = Non
     """
     path = scenario_path(name_or_path)
     data = _read(path, (path.resolve(),))
+    applied = []
     for text in overrides or []:
         keys, value = parse_override(text)
         apply_override(data, keys, value)
+        applied.append((keys, text))
     data.setdefault("name", path.stem)
-    return from_mapping(Scenario, data, str(path))
+    root = f"{path}:"  # messages read "FILE: run.dt_s = ..."
+    try:
+        return from_mapping(Scenario, data, root)
+    except ConfigError as exc:
+        raise _blamed(exc, root, applied) from None
 
 
 def save_scenario(sc: Scenario, path: Path) -> Path:

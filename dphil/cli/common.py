@@ -3,9 +3,17 @@
 from __future__ import annotations
 
 import argparse
+import math
+import sys
+from dataclasses import replace
 
-from dphil.config import ConfigError
-from dphil.scenario import Scenario, load_scenario
+from dphil.config import ConfigError, FieldError, show
+from dphil.scenario import SEED_LIMIT, RunParams, Scenario, load_scenario
+
+#: For the start-of-run estimate of a long run: measured on the paper scenario (one process).
+STEP_WALL_S = 0.2e-3  # wall time per step, s
+STEP_BYTES = 420  # memory of the traces per step, bytes
+LONG_RUN_STEPS = 1_000_000  # runs of at least this many steps get the estimate
 
 
 def add_scenario_args(p: argparse.ArgumentParser) -> None:
@@ -31,25 +39,72 @@ def add_output_args(p: argparse.ArgumentParser, out_required: bool = True) -> No
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
 
 
+def check_duration(duration_s: float, flag: str = "--duration") -> None:
+    """A ``--duration`` value: finite and > 0 (what else it must be depends on dt_s)."""
+    if not 0.0 < duration_s < math.inf:
+        raise ConfigError(f"{flag} {duration_s:g}: must be a finite number of seconds > 0")
+
+
+def check_seed(seed: int, flag: str = "--seed") -> None:
+    """A ``--seed`` value: 0 <= seed < 2**32."""
+    if not 0 <= seed < SEED_LIMIT:
+        raise ConfigError(f"{flag} {seed}: must be an integer with 0 <= seed < 2**32 "
+                          "(numpy's seed range)")
+
+
+def with_flags(sc: Scenario, flag: str, value: object, **changes: object) -> Scenario:
+    """``sc`` with ``run`` fields changed by a flag; a value the run refuses (too many steps,
+    shorter than a step, the step unstable) is a ConfigError naming the flag."""
+    try:
+        run = replace(sc.run, **changes)  # type: ignore[arg-type]
+        return replace(sc, run=run)
+    except FieldError as exc:
+        key = exc.key if "." in exc.key else f"run.{exc.key}"
+        given = f"{value:g}" if isinstance(value, float) else show(value)
+        raise ConfigError(f"{flag} {given}: {key} = {show(exc.value)}: {exc.allowed}") from None
+
+
 def scenario_from_args(args: argparse.Namespace) -> Scenario:
     """Load the scenario named by the arguments, with overrides and --duration/--seed."""
-    from dataclasses import replace
-
-    sc = load_scenario(args.scenario, args.overrides)
-    run = sc.run
     if args.duration is not None:
-        if args.duration <= 0:
-            raise ConfigError("--duration must be > 0")
-        run = replace(run, duration_s=args.duration)
+        check_duration(args.duration)
     if args.seed is not None:
-        run = replace(run, seed=args.seed)
-    return replace(sc, run=run)
+        check_seed(args.seed)
+    sc = load_scenario(args.scenario, args.overrides)
+    if args.duration is not None:
+        sc = with_flags(sc, "--duration", args.duration, duration_s=args.duration)
+    if args.seed is not None:
+        sc = with_flags(sc, "--seed", args.seed, seed=args.seed)
+    return sc
+
+
+def check_period(period_s: float | None, trigger: str, sc: Scenario) -> None:
+    """``--period``: only for the periodic policies, a finite number of seconds >= one step."""
+    if period_s is None:
+        return
+    if trigger not in ("periodic", "periodic-matched"):
+        raise ConfigError(f"--period {period_s:g}: applies only to --trigger periodic or "
+                          f"periodic-matched, not {trigger!r}")
+    dt = sc.run.dt_s
+    if not dt <= period_s < math.inf:
+        raise ConfigError(f"--period {period_s:g}: must be a finite number of seconds >= the "
+                          f"step run.dt_s = {dt:g} s (a command goes out at most once a step)")
+
+
+def long_run_note(run: RunParams, command: str, runs: int = 1) -> None:
+    """Print, once at the start, what a long run will take (nothing for a short one)."""
+    steps = run.n_steps
+    if steps < LONG_RUN_STEPS:
+        return
+    wall_min = runs * steps * STEP_WALL_S / 60.0
+    print(f"dphil {command}: {runs * steps:,} steps of {run.dt_s:g} s: expect roughly "
+          f"{wall_min:.0f} min and {steps * STEP_BYTES / 1e9:.1f} GB of memory (about "
+          f"{STEP_WALL_S * 1e3:g} ms and {STEP_BYTES} bytes per step on a typical machine)",
+          file=sys.stderr)
 
 
 def scenario_or_report(args: argparse.Namespace, command: str) -> Scenario | None:
     """:func:`scenario_from_args`, or None after printing the error (exit code 2 follows)."""
-    import sys
-
     try:
         return scenario_from_args(args)
     except ConfigError as exc:

@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from dphil.cli.common import add_output_args, add_scenario_args, scenario_or_report
+from dphil.cli.common import add_output_args, add_scenario_args, long_run_note, scenario_or_report
 from dphil.control.triggers import policy_name
 from dphil.report.paper import RUNS, markdown
 
@@ -38,6 +38,8 @@ def run(args: argparse.Namespace) -> int:
     sc = scenario_or_report(args, "compare")
     if sc is None:
         return 2
+    if not args.quiet:
+        long_run_note(sc.run, "compare", runs=len(RUNS))
     out = Path(args.out)
     summaries: dict[str, dict[str, Any]] = {}
     period = None

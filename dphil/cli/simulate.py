@@ -8,7 +8,13 @@ import sys
 from pathlib import Path
 from typing import Any, TextIO
 
-from dphil.cli.common import add_output_args, add_scenario_args, scenario_or_report
+from dphil.cli.common import (
+    add_output_args,
+    add_scenario_args,
+    check_period,
+    long_run_note,
+    scenario_or_report,
+)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -64,6 +70,9 @@ def run(args: argparse.Namespace) -> int:
     sc = scenario_or_report(args, "simulate")
     if sc is None:
         return 2
+    check_period(args.period, args.trigger, sc)
+    if not args.quiet:
+        long_run_note(sc.run, "simulate", runs=2 if args.trigger == "periodic-matched" else 1)
     from dphil.canbus.buslog import FrameTap
 
     if sc.faults.active:

@@ -72,21 +72,18 @@ def run(args: argparse.Namespace) -> int:
     """Build the grid, run it and write the outputs."""
     from tqdm import tqdm
 
+    from dphil.cli.common import check_duration, check_seed, with_flags
     from dphil.config import ConfigError
     from dphil.run.sweep import grid, run_sweep, sweep_document, write_outputs
     from dphil.scenario import load_scenario
 
-    try:
-        sc = load_scenario(args.scenario, args.overrides)
-    except ConfigError as exc:
-        print(f"dphil sweep: {exc}", file=sys.stderr)
-        return 2
-    if args.duration is not None and args.duration <= 0:
-        print("dphil sweep: --duration must be > 0", file=sys.stderr)
-        return 2
     if args.workers is not None and args.workers < 1:
-        print("dphil sweep: --workers must be >= 1", file=sys.stderr)
-        return 2
+        raise ConfigError(f"--workers {args.workers}: must be >= 1")
+    if args.duration is not None:
+        check_duration(args.duration)
+    for seed in args.seeds or []:
+        check_seed(seed, "--seeds")
+    sc = load_scenario(args.scenario, args.overrides)
     spec = {
         "delta": args.delta or [sc.trigger.delta[0]],
         "epsilon": args.epsilon or [sc.trigger.epsilon[0]],
@@ -95,12 +92,11 @@ def run(args: argparse.Namespace) -> int:
         "hs_m": args.hs,
     }
     points = grid(spec["delta"], spec["epsilon"], spec["d"], spec["seeds"], spec["hs_m"])
-    try:  # every point's scenario must load before anything runs
-        for p in {(p.hs_m, p.delta, p.epsilon, p.d): p for p in points}.values():
-            load_scenario(args.scenario, [*args.overrides, *p.overrides()])
-    except ConfigError as exc:
-        print(f"dphil sweep: {exc}", file=sys.stderr)
-        return 2
+    # every point's scenario must load (and take --duration) before anything runs
+    for p in {(p.hs_m, p.delta, p.epsilon, p.d): p for p in points}.values():
+        psc = load_scenario(args.scenario, [*args.overrides, *p.overrides()])
+        if args.duration is not None:
+            with_flags(psc, "--duration", args.duration, duration_s=args.duration)
     duration = args.duration if args.duration is not None else sc.run.duration_s
     bar = tqdm(total=len(points), unit="run", desc="sweep", file=sys.stderr,
                disable=args.quiet or args.json)

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from dphil.config import FieldError, require
 from dphil.model.ship import rotation, wrap_pi
 from dphil.model.thrusters import Allocation
 
@@ -32,10 +33,27 @@ class ControllerParams:
     max_speed_mps: float = 0.0  # optional limit on |alpha_1| (0 = none, as the paper)
 
     def __post_init__(self) -> None:
-        if len(self.gamma) != 7 or len(self.sigma) != 7:
-            raise ValueError("gamma and sigma need 7 values (one per equivalent thruster)")
-        if any(c <= 0 for c in self.chi1):
-            raise ValueError("chi1: time constants must be > 0")
+        for name in ("gamma", "sigma"):
+            if len(getattr(self, name)) != 7:
+                raise FieldError(name, getattr(self, name),
+                                 "gamma and sigma need 7 values (one per equivalent thruster)")
+        require(self, "chi1", lambda x: x > 0.0, "time constants must be > 0 s")
+        require(self, ("k_eta", "k_v", "k_c_per_s2", "gamma", "sigma"), lambda x: x >= 0.0,
+                "every value must be >= 0 (a negative gain destabilises the law)")
+        require(self, ("lambda0", "max_speed_mps"), lambda x: x >= 0.0,
+                "must be >= 0 (max_speed_mps: 0 = no limit)")
+        require(self, "lambda_v_ref_mps", lambda x: x > 0.0, "must be > 0 m/s (divides)")
+
+    def euler_step_limit(self) -> tuple[float, str]:
+        """The step (s) at and above which the explicit Euler step of the lambda-hat law (33)
+        grows without bound, dt >= 2 / (gamma_i sigma_i), and the gains that set it (for
+        validating a run's dt; no maths here)."""
+        best = (math.inf, "")
+        for i, (g, s) in enumerate(zip(self.gamma, self.sigma)):
+            if g * s > 0.0 and 2.0 / (g * s) < best[0]:
+                best = (2.0 / (g * s), f"controller.gamma[{i}] = {g:g}, controller.sigma[{i}] = "
+                                       f"{s:g} (eq. (33))")
+        return best
 
 
 class Backstepping:

@@ -14,7 +14,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from dphil.config import require
 from dphil.model.ship import wrap_pi
+
+#: Upper bound of ``nodes``: the paper uses 25; every step evaluates all of them.
+MAX_NODES = 10_000
+#: Lower bound of ``width``: narrower Gaussians are 0 at every float distance off their centre.
+MIN_WIDTH = 1e-6
 
 
 @dataclass(frozen=True)
@@ -31,6 +37,39 @@ class ObserverParams:
     gamma_w: float = 0.12  # Gamma_wu = Gamma_wv = Gamma_wr (diagonal)
     sigma_w: float = 1.7  # sigma_wu = sigma_wv = sigma_wr
     nn_accel_scale: float = 1.0  # NN output is M * scale * W^T S (m/s^2 per unit), see notes
+
+    def __post_init__(self) -> None:
+        require(self, "c", lambda x: x > 0.0, "every value must be > 0 1/s (C of eq. (12))")
+        require(self, "k2_per_s2", lambda x: x >= 0.0, "every value must be >= 0 1/s^2")
+        require(self, "nodes", lambda n: 1 <= n <= MAX_NODES,
+                f"must be an integer in [1, {MAX_NODES}] (the paper uses 25; every step "
+                "evaluates all of them)")
+        require(self, ("u_range_mps", "v_range_mps", "r_range_rad_s"), lambda x: x >= 0.0,
+                "must be >= 0 (centres are spaced in [-range, range])")
+        require(self, "width", lambda x: x >= MIN_WIDTH,
+                f"must be >= {MIN_WIDTH:g} (varsigma of eq. (11), divides; the paper uses 3)")
+        require(self, ("gamma_w", "sigma_w", "nn_accel_scale"), lambda x: x >= 0.0,
+                "must be >= 0")
+
+    def euler_step_limit(self) -> tuple[float, str]:
+        """The step (s) at and above which the explicit Euler steps of eq. (12) and (22) grow
+        without bound, and the gains that set it (for validating a run's dt; no maths here).
+
+        Per axis, eq. (12)'s linear error dynamics have the roots s of s^2 + c s + k2 = 0;
+        Euler is stable for |1 + s dt| < 1: dt < 2 / max|s| (real roots) or dt < c / k2
+        (complex).  The weight law (22) decays at gamma_w sigma_w: dt < 2 / (gamma_w sigma_w).
+        """
+        best = (math.inf, "")
+        for i, (c, k2) in enumerate(zip(self.c, self.k2_per_s2)):
+            disc = c * c - 4.0 * k2
+            limit = 2.0 / (0.5 * (c + math.sqrt(disc))) if disc >= 0.0 else c / k2
+            if limit < best[0]:
+                best = (limit, f"observer.c[{i}] = {c:g} 1/s, observer.k2_per_s2[{i}] = "
+                               f"{k2:g} 1/s^2 (eq. (12))")
+        rate = self.gamma_w * self.sigma_w
+        if rate > 0.0 and 2.0 / rate < best[0]:
+            best = (2.0 / rate, f"observer.gamma_w * observer.sigma_w = {rate:g} 1/s (eq. (22))")
+        return best
 
 
 class RbfNetwork:

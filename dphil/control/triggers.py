@@ -20,6 +20,8 @@ from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from typing import Literal, get_args
 
+from dphil.config import FieldError, require
+
 PolicyName = Literal["self", "periodic", "periodic-matched", "event"]
 
 _EPS_T = 1e-9  # tolerance when comparing float instants on the step grid
@@ -41,15 +43,13 @@ class TriggerParams:
         for name in ("delta", "epsilon", "d", "event_delta", "event_epsilon"):
             vals = getattr(self, name)
             if len(vals) != 7:
-                raise ValueError(f"{name}: need 7 values (p1..p6, beta6), got {len(vals)}")
-        if not all(x >= 0.0 for x in self.delta):
-            raise ValueError("delta: must be >= 0 (paper: 0 < delta < 1 or 1)")
-        if not all(x > 0.0 for x in self.epsilon):
-            raise ValueError("epsilon: must be > 0 (it bounds the inter-event time from below)")
-        if not all(x > 0.0 for x in self.d):
-            raise ValueError("d: must be > 0")
-        if self.period_s <= 0.0:
-            raise ValueError("period_s: must be > 0")
+                raise FieldError(name, vals, f"need 7 values (p1..p6, beta6), got {len(vals)}")
+        require(self, "delta", lambda x: x >= 0.0, "must be >= 0 (paper: 0 < delta < 1 or 1)")
+        require(self, "epsilon", lambda x: x > 0.0,
+                "must be > 0 (it bounds the inter-event time from below)")
+        require(self, "d", lambda x: x > 0.0, "must be > 0")
+        require(self, ("event_delta", "event_epsilon"), lambda x: x >= 0.0, "must be >= 0")
+        require(self, ("period_s", "omega_dot_filter_s"), lambda x: x > 0.0, "must be > 0 s")
 
 
 class TransmissionPolicy(ABC):

@@ -14,6 +14,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from dphil.config import FieldError, require
+
+#: Upper bound of ``mass_kg``: more than the largest ship ever built (~6.6e8 kg displacement).
+MAX_MASS_KG = 1e9
+
 
 @dataclass(frozen=True)
 class ShipParams:
@@ -37,6 +42,31 @@ class ShipParams:
     n_vv: float = -2.4684e5  # -N_|v|v
     n_vr: float = 6.5759e6  # -N_|v|r
     coriolis: bool = True  # include rigid-body and added-mass Coriolis-centripetal terms
+
+    def __post_init__(self) -> None:
+        require(self, "length_m", lambda x: x > 0.0, "must be > 0 m")
+        require(self, "mass_kg", lambda x: 0.0 < x <= MAX_MASS_KG,
+                f"must be > 0 and <= {MAX_MASS_KG:g} kg (the largest ship ever built displaced "
+                "~6.6e8 kg)")
+        self._check_mass_matrix()
+
+    def _check_mass_matrix(self) -> None:
+        """M of eq. (2) must be positive definite (else M^-1 of eq. (1) accelerates the ship
+        along the force's opposite, or does not exist)."""
+        m = self.mass_kg
+        m11, m22, m33 = m - self.x_udot, m - self.y_vdot, self.iz_minus_nrdot
+        m23 = m * self.x_g_m - self.y_rdot
+        pd = "for a positive definite mass matrix M of eq. (2)"
+        if not m11 > 0.0:
+            raise FieldError("x_udot", self.x_udot, f"mass_kg - x_udot must be > 0 kg {pd}")
+        if not m22 > 0.0:
+            raise FieldError("y_vdot", self.y_vdot, f"mass_kg - y_vdot must be > 0 kg {pd}")
+        if not m33 > 0.0:
+            raise FieldError("iz_minus_nrdot", m33, f"must be > 0 kg m^2 {pd}")
+        if not m22 * m33 - m23 * m23 > 0.0:
+            raise FieldError("y_rdot", self.y_rdot,
+                             f"(mass_kg - y_vdot) iz_minus_nrdot - (mass_kg x_g_m - y_rdot)^2 "
+                             f"must be > 0 {pd}")
 
     def mass_matrix(self) -> np.ndarray:
         """M of eq. (2)."""

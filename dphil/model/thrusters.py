@@ -16,6 +16,8 @@ from typing import Literal
 
 import numpy as np
 
+from dphil.config import FieldError, require
+
 Kind = Literal["main", "tunnel", "azimuth"]
 
 
@@ -35,12 +37,14 @@ class ThrusterParams:
     bearing_rate_deg_s: float = 0.0  # azimuth slew rate limit; 0 = no limit (paper)
 
     def __post_init__(self) -> None:
+        who = f"(thruster {self.name!r})"
         if self.kind not in ("main", "tunnel", "azimuth"):
-            raise ValueError(f"thruster {self.name}: kind must be main, tunnel or azimuth")
-        if self.kappa_n <= 0.0:
-            raise ValueError(f"thruster {self.name}: kappa_n must be > 0")
-        if self.xi <= 0.0 or self.k_p <= 0.0:
-            raise ValueError(f"thruster {self.name}: xi and k_p must be > 0")
+            raise FieldError("kind", self.kind, f"must be main, tunnel or azimuth {who}")
+        require(self, ("x_m", "y_m", "zeta"), lambda x: True, f"must be finite {who}")
+        require(self, "kappa_n", lambda x: x > 0.0, f"must be > 0 N {who}")
+        require(self, ("xi", "k_p"), lambda x: x > 0.0, f"must be > 0 {who}")
+        require(self, ("pitch_rate_per_s", "bearing_rate_deg_s"), lambda x: x >= 0.0,
+                f"must be >= 0 (0 = no limit) {who}")
 
 
 def column(t: ThrusterParams, bearing_rad: float = 0.0) -> tuple[float, float, float]:

@@ -14,19 +14,17 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from dphil.canbus.codec import Codec, DecodeStatus
-from dphil.canbus.faults import (
-    ERROR_FRAME_ID,
+from dphil.canbus.faults import ERROR_FRAME_ID, FaultyBus, wrap_bus
+from dphil.canbus.faultspec import (
     KINDS,
     ROLES,
     FaultParams,
     FaultSpec,
     FaultSpecError,
-    FaultyBus,
     fault_argtype,
     faults_for_role,
     parse_fault,
     sender_of,
-    wrap_bus,
 )
 from dphil.canbus.port import BusPort
 from dphil.config import ConfigError, from_mapping

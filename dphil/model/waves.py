@@ -1,0 +1,168 @@
+"""Waves for the DP simulation: the JONSWAP spectrum with the NORSOK peak period, and the
+second-order wave drift model (Newman's approximation, Ursell's reflection coefficient); see
+dphil.model.environment and docs/environment.md.
+
+Conventions (NED, SI) as in :mod:`dphil.model.environment`: ``direction_deg`` is the direction
+the waves come FROM, 0 = from north.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.special import i1, k1
+
+from dphil.config import FieldError, require
+from dphil.model.wind import COMPONENTS_ALLOWED, MAX_COMPONENTS
+
+__all__ = [
+    "G_MPS2",
+    "WaveDriftParams",
+    "WaveParams",
+    "jonswap_spectrum",
+    "norsok_peak_period",
+    "ursell_reflection",
+]
+
+G_MPS2 = 9.81  # gravitational acceleration (true constant)
+
+
+@dataclass(frozen=True)
+class WaveDriftParams:
+    """Second-order wave drift model for a ~76 m supply vessel.
+
+    Mean drift per unit length of a reflecting waterline (Maruo / Longuet-Higgins 2-D result)
+    is 0.5 rho g a^2 R(omega)^2; R is Ursell's (1947) reflection coefficient of a fixed vertical
+    barrier of the ship's draft in deep water. The hull is idealised as a wall-sided box
+    (waterline length x beam); a wall meeting waves at angle theta takes sin^2(theta) of the
+    normal-incidence load (Faltinsen's short-wave asymptote), which gives
+    X = -F B_eff cos(chi)|cos(chi)|, Y = -F L_wl sin(chi)|sin(chi)|,
+    N = -F L_wl^2 c_N sin(2 chi), chi = wave-from direction relative to the bow.
+    """
+
+    draft_m: float = 5.0
+    """Draft T: displacement 4.591e6 kg / 1025 = 4480 m^3 with L_pp ~70 m, B 18.8 m, C_B ~0.7
+    gives T ~4.9 m."""
+    beam_m: float = 18.8
+    """Beam B of a 76 m supply vessel (L/B ~4)."""
+    waterline_length_m: float = 70.0
+    """Waterline length L_wl ~0.92 L_oa (reflecting length of the side in beam seas)."""
+    bow_reflection_factor: float = 0.4
+    """Head-sea reduction of the flat-box surge drift: a wedge bow of half-angle alpha reflects
+    sin^2(alpha) of a flat wall (Faltinsen's asymptote); alpha ~40 deg -> 0.4."""
+    yaw_coefficient: float = 0.05
+    """c_N in N = -F L_wl^2 c_N sin(2 chi): at chi = 45 deg the sway drift acts ~0.1 L_wl
+    forward of midships, turning the ship beam-on to the waves (the known drift tendency)."""
+    slowly_varying: bool = True
+    """True: Newman's approximation, F(t) = 0.5 rho g |sum a_i R_i exp(i theta_i(t))|^2
+    (difference-frequency force); False: only its mean, sum 0.5 rho g a_i^2 R_i^2."""
+
+    def __post_init__(self) -> None:
+        require(self, "draft_m", lambda x: x > 0.0, "must be > 0 m")
+        require(self, ("beam_m", "waterline_length_m"), lambda x: x > 0.0,
+                "dimensions must be > 0 m")
+        require(self, "bow_reflection_factor", lambda x: x >= 0.0, "must be >= 0")
+
+
+@dataclass(frozen=True)
+class WaveParams:
+    """JONSWAP sea state and wave-drift model (defaults: the paper's sea state 6)."""
+
+    hs_m: float = 5.0
+    """Significant wave height; sea state 6 ("very rough") spans 4-6 m, 5 m is its middle."""
+    tp_s: float | None = None
+    """Peak period; None or 0 -> NORSOK Tp = 4.883 + 2.68 Hs^0.54 (11.27 s at Hs 5 m)."""
+    gamma: float = 3.3
+    """JONSWAP peak-enhancement factor (the standard North Sea value)."""
+    direction_deg: float = 180.0
+    """Direction the waves come FROM, NED; the paper's waves are wind-generated: as the wind."""
+    n_components: int = 200
+    """Number of wave sinusoids (equal-width bands of the frequency range)."""
+    omega_min_radps: float = 0.3
+    """Lower band edge: keeps 99.9 % of m0 for Tp 8-14 s."""
+    omega_max_radps: float = 3.0
+    """Upper band edge: keeps 98 % of the drift integral (drift weights high frequencies)."""
+    water_density_kgpm3: float = 1025.0
+    """Sea water density."""
+    drift: WaveDriftParams = field(default_factory=WaveDriftParams)
+    """Second-order drift model, see :class:`WaveDriftParams`."""
+    first_order_forces: bool = False
+    """First-order wave-frequency loads. Not modelled (they need the hull's force RAOs and a DP
+    controller filters them); True raises NotImplementedError."""
+
+    def __post_init__(self) -> None:
+        require(self, "hs_m", lambda x: x >= 0.0, "must be >= 0 m")
+        if self.tp_s is not None:
+            require(self, "tp_s", lambda x: x >= 0.0,
+                    "must be 0 (or absent: the NORSOK Tp from hs_m) or > 0 s")
+        require(self, "gamma", lambda x: x >= 1.0, "must be >= 1")
+        require(self, "n_components", lambda n: 1 <= n <= MAX_COMPONENTS, COMPONENTS_ALLOWED)
+        require(self, "omega_max_radps", lambda x: x > 0.0, "must be > 0 rad/s")
+        require(self, "omega_min_radps", lambda x: 0.0 < x < self.omega_max_radps,
+                f"need 0 < omega_min_radps < omega_max_radps = {self.omega_max_radps!r} rad/s")
+        require(self, "water_density_kgpm3", lambda x: x > 0.0, "must be > 0 kg/m^3")
+        self._check_peak_in_band()
+
+    def _check_peak_in_band(self) -> None:
+        """The spectral peak must lie in the modelled band, else most of the sea is cut off."""
+        if self.hs_m == 0.0:
+            return  # calm: no spectrum to cut
+        tp = self.tp_used_s
+        lo, hi = self.omega_min_radps, self.omega_max_radps
+        if lo <= 2.0 * math.pi / tp <= hi:
+            return
+        band = (f"outside the modelled band [omega_min_radps, omega_max_radps] = [{lo:g}, {hi:g}] "
+                f"rad/s, which holds peak periods {2.0 * math.pi / hi:.3g} .. "
+                f"{2.0 * math.pi / lo:.3g} s")
+        if self.tp_s:
+            raise FieldError("tp_s", self.tp_s,
+                             f"the spectral peak 2 pi / tp_s = {2.0 * math.pi / tp:.3g} rad/s lies "
+                             f"{band}; use a tp_s in that range, 0 for the NORSOK value, or "
+                             "widen the band")
+        raise FieldError("hs_m", self.hs_m,
+                         f"its NORSOK peak period {tp:.3g} s lies {band}; set tp_s or widen "
+                         "the band")
+
+    @property
+    def tp_used_s(self) -> float:
+        """Peak period actually used: tp_s, or the NORSOK value when tp_s is None or 0."""
+        if self.tp_s:
+            return float(self.tp_s)
+        return norsok_peak_period(self.hs_m)
+
+
+def norsok_peak_period(hs_m: float) -> float:
+    """Peak period Tp (s) of a wind sea of significant height Hs (m)."""
+    # NORSOK N-003 relation between Hs and Tp
+    return 4.883 + 2.68 * hs_m**0.54
+
+
+def jonswap_spectrum(
+    omega_radps: np.ndarray | float, hs_m: float, tp_s: float, gamma: float = 3.3
+) -> np.ndarray:
+    """JONSWAP wave spectrum S(omega) in m^2 s/rad; integrates to about Hs^2/16."""
+    w = np.asarray(omega_radps, dtype=float)
+    w0 = 2.0 * math.pi / tp_s
+    sigma = np.where(w < w0, 0.07, 0.09)
+    alpha = 5.0 / 16.0 * hs_m**2 * w0**4 / G_MPS2**2
+    # JONSWAP spectrum (DNV-RP-C205 form with normalising factor 1 - 0.287 ln gamma)
+    with np.errstate(divide="ignore", over="ignore", invalid="ignore"):
+        s = (
+            (1.0 - 0.287 * math.log(gamma))
+            * alpha
+            * G_MPS2**2
+            * w**-5
+            * np.exp(-1.25 * (w0 / w) ** 4)
+            * gamma ** np.exp(-((w - w0) ** 2) / (2.0 * sigma**2 * w0**2))
+        )
+    return np.where(w > 0.0, s, 0.0)
+
+
+def ursell_reflection(omega_radps: np.ndarray | float, draft_m: float) -> np.ndarray:
+    """Reflection coefficient |R| of a fixed vertical barrier of draft d in deep water."""
+    kd = np.asarray(omega_radps, dtype=float) ** 2 / G_MPS2 * draft_m
+    # Ursell (1947): |R| = pi I1(kd) / sqrt(pi^2 I1(kd)^2 + K1(kd)^2), k = omega^2/g
+    a = math.pi * i1(kd)
+    return a / np.sqrt(a * a + k1(kd) ** 2)
