@@ -9,7 +9,13 @@ from dataclasses import replace
 from pathlib import Path
 
 from dphil.canbus.faults import fault_argtype
-from dphil.cli.common import add_output_args, add_scenario_args, scenario_or_report
+from dphil.cli.common import (
+    add_output_args,
+    add_scenario_args,
+    check_period,
+    scenario_or_report,
+)
+from dphil.config import ConfigError
 from dphil.jsonio import dumps
 
 
@@ -88,6 +94,11 @@ def run(args: argparse.Namespace) -> int:
         return 2
     trigger = args.trigger
     period = args.period
+    try:
+        check_period(period, trigger, sc)
+    except ConfigError as exc:
+        print(f"dphil hil: {exc}", file=sys.stderr)
+        return 2
     if trigger == "periodic-matched" and period is None:
         print("dphil hil: periodic-matched needs --period (take it from `dphil compare`)",
               file=sys.stderr)
