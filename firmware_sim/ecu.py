@@ -31,7 +31,6 @@ from dphil.protocol.messages import (
 from dphil.protocol.node import Node
 from dphil.scenario import ProtocolParams, WatchdogParams
 
-
 #: NMT command specifier -> the state it puts a slave in (CiA 301)
 _NMT_TRANSITIONS: dict[int, NmtState] = {
     NmtCommandSpecifier.START: NmtState.OPERATIONAL,

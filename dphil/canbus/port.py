@@ -18,6 +18,7 @@ import can
 
 from dphil.canbus.codec import Codec, DecodeResult
 from dphil.canbus.mapping import NotCarried
+from dphil.errors import BusError
 from dphil.protocol.messages import Message, SimAck, SimSync
 from dphil.protocol.node import Node
 
@@ -51,17 +52,41 @@ def open_bus(interface: str | None, channel: str | None, bitrate: int | None = N
     """
     given = {k: v for k, v in (("interface", interface), ("channel", channel)) if v is not None}
     source = "command line" if len(given) == 2 else "command line + python-can configuration"
-    cfg = can.util.load_config(config={**given, **({"bitrate": bitrate} if bitrate else {})})
-    if "interface" not in cfg:
-        raise can.CanInterfaceNotImplementedError(
-            "no CAN interface given (use --interface, or set CAN_INTERFACE / ~/.canrc)")
+    try:
+        cfg = can.util.load_config(config={**given, **({"bitrate": bitrate} if bitrate else {})})
+    except can.CanInterfaceNotImplementedError as exc:
+        if interface is not None:
+            raise BusError(f"{exc}; known python-can interfaces: "
+                           f"{', '.join(sorted(can.interfaces.VALID_INTERFACES))}") from None
+        cfg = {}
+    if cfg.get("interface") in (None, "None"):
+        raise BusError("no CAN interface given: use -i/--interface (and -c/--channel), or set "
+                       "CAN_INTERFACE / ~/.canrc as python-can reads them")
     extra = dict(kwargs)
     if cfg["interface"] == "virtual":
         extra.setdefault("preserve_timestamps", True)
-    bus = can.Bus(interface=cfg["interface"], channel=cfg.get("channel"),
-                  bitrate=cfg.get("bitrate"), can_filters=can_filters, **extra)
+    where = f"{cfg['interface']} channel {cfg.get('channel')}"
+    try:
+        bus = can.Bus(interface=cfg["interface"], channel=cfg.get("channel"),
+                      bitrate=cfg.get("bitrate"), can_filters=can_filters, **extra)
+    except (OSError, can.CanError, ValueError, ImportError) as exc:
+        raise BusError(f"cannot open {where}: {_why(exc)}") from None
     info = BusInfo(str(cfg["interface"]), str(cfg.get("channel")), cfg.get("bitrate"), source)
     return bus, info
+
+
+def _why(exc: BaseException) -> str:
+    """What went wrong opening a bus, with the fix where dphil knows one."""
+    cause: BaseException | None = exc
+    while cause is not None:
+        if isinstance(cause, OSError) and cause.errno == errno.EAFNOSUPPORT:
+            return (f"{exc} - this kernel has no SocketCAN (AF_CAN); load the can and vcan "
+                    "modules, or run the SocketCAN tests in the QEMU guest: see docs/vcan.md")
+        if isinstance(cause, OSError) and cause.errno == errno.ENODEV:
+            return (f"{exc} - no such CAN interface; `ip link show type can` / "
+                    "`ip link show type vcan` list the ones this machine has")
+        cause = cause.__cause__ or cause.__context__
+    return str(exc)
 
 
 def id_filters(ids: Iterable[int], extended: Iterable[int] = ()) -> list[dict[str, Any]]:

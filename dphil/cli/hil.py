@@ -33,12 +33,12 @@ def register(sub: argparse._SubParsersAction) -> None:
                     "bus-load totals), DIR/busload.json, DIR/bus.log (candump) and the plots.",
     )
     add_scenario_args(p)
-    p.add_argument("--interface", default="virtual", choices=["virtual", "socketcan"],
+    p.add_argument("-i", "--interface", default="virtual", choices=["virtual", "socketcan"],
                    help="python-can interface (default: virtual, all nodes in this process)")
-    p.add_argument("--channel", default=None,
+    p.add_argument("-c", "--channel", default=None,
                    help="bus channel (default: a private virtual channel, or vcan0); only "
                         "virtual and vcan* buses: every node here is simulated")
-    p.add_argument("--bitrate", type=int, default=250_000,
+    p.add_argument("-b", "--bitrate", type=int, default=250_000,
                    help="nominal bitrate for bus-load figures, bit/s (default 250000)")
     p.add_argument("--stuffing", default="exact", choices=["exact", "worst", "none"],
                    help="bit-stuffing model of the bus-load figures (default exact)")

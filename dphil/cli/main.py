@@ -16,12 +16,22 @@ SUBCOMMANDS: tuple[str, ...] = (
 )
 
 
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("dphil")
+    except PackageNotFoundError:  # run from a checkout that is not installed
+        return "unknown (not installed)"
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The top-level parser with every available subcommand registered."""
     parser = argparse.ArgumentParser(
         prog="dphil",
         description="HIL bridge over CAN for DP ships with self-triggered thruster channels.",
     )
+    parser.add_argument("--version", action="version", version=f"dphil {_version()}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name in SUBCOMMANDS:
         try:
@@ -51,6 +61,9 @@ def main(argv: list[str] | None = None) -> int:
     except DphilError as exc:  # the run failed
         print(f"dphil {args.command}: {exc}", file=sys.stderr)
         return 1
+    except KeyboardInterrupt:  # Ctrl-C on any command: no traceback
+        print(f"dphil {args.command}: interrupted", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

@@ -16,6 +16,7 @@ from typing import Any
 from dphil.cli.common import add_scenario_args, scenario_from_args
 from dphil.config import ConfigError
 from dphil.control.triggers import policy_name
+from dphil.errors import BusError
 from dphil.jsonio import dumps
 from dphil.run.traces import save_trace
 
@@ -25,11 +26,11 @@ EXIT_OK, EXIT_ERROR, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 def add_role_args(p: argparse.ArgumentParser) -> None:
     """Options every role takes."""
     add_scenario_args(p)
-    p.add_argument("--interface", default=None,
+    p.add_argument("-i", "--interface", default=None,
                    help="python-can interface (socketcan, virtual, ...; default: python-can's "
                         "configuration, CAN_INTERFACE or ~/.canrc)")
-    p.add_argument("--channel", default=None, help="bus channel, e.g. can0 or vcan0")
-    p.add_argument("--bitrate", type=int, default=None,
+    p.add_argument("-c", "--channel", default=None, help="bus channel, e.g. can0 or vcan0")
+    p.add_argument("-b", "--bitrate", type=int, default=None,
                    help="bitrate to open the interface with, bit/s (if it needs one)")
     p.add_argument("--mode", default="realtime", choices=["lockstep", "realtime"],
                    help="realtime (default): step on the wall clock; lockstep: follow the "
@@ -135,9 +136,8 @@ def run_role(role: str, args: argparse.Namespace, arm_needed: bool = False) -> i
     accept = accepted_ids(role, codec)
     try:
         bus, info = _open_role_bus(role, args, codec, accept)
-    except Exception as exc:  # python-can raises many kinds; say which bus failed
-        print(f"dphil {role}: cannot open bus ({args.interface or 'from config'}, "
-              f"{args.channel or 'from config'}): {exc}", file=sys.stderr)
+    except BusError as exc:  # open_bus names the bus and, where it knows one, the fix
+        print(f"dphil {role}: {exc}", file=sys.stderr)
         return EXIT_ERROR
     # always say which bus was opened: python-can may have taken it from the environment
     print(f"dphil {role}: opened {info.describe()}", file=sys.stderr, flush=True)

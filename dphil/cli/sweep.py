@@ -99,10 +99,16 @@ def run(args: argparse.Namespace) -> int:
             with_flags(psc, "--duration", args.duration, duration_s=args.duration)
     duration = args.duration if args.duration is not None else sc.run.duration_s
     bar = tqdm(total=len(points), unit="run", desc="sweep", file=sys.stderr,
-               disable=args.quiet or args.json)
+               disable=args.quiet or args.json or not sys.stderr.isatty())  # no \r in logs
     try:
         rows = run_sweep(args.scenario, points, args.overrides, args.duration, args.workers,
                          args.scheduler, on_done=lambda: bar.update(1))
+    except OSError as exc:
+        if args.scheduler is None:
+            raise
+        print(f"dphil sweep: cannot use the Dask scheduler {args.scheduler}: {exc}",
+              file=sys.stderr)
+        return 1
     finally:
         bar.close()
     doc = sweep_document(sc.name, rows, spec, duration)

@@ -1,0 +1,64 @@
+"""What users of python-can's and can-utils' tools expect of every command: --version, short
+bus flags, one-line errors for a missing interface or a kernel without CAN, Ctrl-C exit 130."""
+
+from __future__ import annotations
+
+import socket
+import subprocess
+import sys
+
+import pytest
+
+from dphil.cli.main import build_parser, main
+
+
+def test_version(capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["--version"])
+    assert exc.value.code == 0
+    assert capsys.readouterr().out.startswith("dphil ")
+
+
+@pytest.mark.parametrize("cmd", [["controller"], ["plant"], ["ecu", "--thruster", "1"], ["hil"]])
+def test_short_bus_flags_as_python_can(cmd):
+    args = build_parser().parse_args([*cmd, "-i", "virtual", "-c", "x", "-b", "500000"])
+    assert (args.interface, args.channel, args.bitrate) == ("virtual", "x", 500000)
+
+
+def test_no_interface_configured_is_one_clear_line(monkeypatch, tmp_path, capsys):
+    monkeypatch.delenv("CAN_INTERFACE", raising=False)
+    monkeypatch.delenv("CAN_CHANNEL", raising=False)
+    monkeypatch.setenv("HOME", str(tmp_path))  # no ~/.canrc
+    monkeypatch.chdir(tmp_path)  # no ./can.ini
+    assert main(["controller", "--duration", "0.1"]) == 1
+    err = capsys.readouterr().err
+    assert "no CAN interface given: use -i/--interface" in err and "Traceback" not in err
+
+
+def _kernel_has_can() -> bool:
+    try:
+        socket.socket(socket.AF_CAN, socket.SOCK_RAW, socket.CAN_RAW).close()
+    except (AttributeError, OSError):
+        return False
+    return True
+
+
+@pytest.mark.skipif(_kernel_has_can(), reason="this kernel has SocketCAN")
+def test_kernel_without_can_points_to_the_guest(capsys):
+    assert main(["ecu", "--thruster", "1", "-i", "socketcan", "-c", "vcan0",
+                 "--duration", "0.1"]) == 1
+    err = capsys.readouterr().err
+    assert "this kernel has no SocketCAN" in err and "docs/vcan.md" in err
+
+
+def test_ctrl_c_exits_130_without_traceback(tmp_path):
+    import signal
+    import time
+
+    proc = subprocess.Popen([sys.executable, "-m", "dphil", "simulate", "--duration", "300",
+                             "--out", str(tmp_path)], stderr=subprocess.PIPE, text=True)
+    time.sleep(3.0)  # imports done, the run going
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=30)
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err and "interrupted" in err
