@@ -52,8 +52,9 @@ def open_bus(interface: str | None, channel: str | None, bitrate: int | None = N
     """
     given = {k: v for k, v in (("interface", interface), ("channel", channel)) if v is not None}
     source = "command line" if len(given) == 2 else "command line + python-can configuration"
+    cfg: dict[str, Any]
     try:
-        cfg = can.util.load_config(config={**given, **({"bitrate": bitrate} if bitrate else {})})
+        cfg = dict(can.util.load_config(config={**given, **({"bitrate": bitrate} if bitrate else {})}))
     except can.CanInterfaceNotImplementedError as exc:
         if interface is not None:
             raise BusError(f"{exc}; known python-can interfaces: "
