@@ -54,7 +54,8 @@ def open_bus(interface: str | None, channel: str | None, bitrate: int | None = N
     source = "command line" if len(given) == 2 else "command line + python-can configuration"
     cfg: dict[str, Any]
     try:
-        cfg = dict(can.util.load_config(config={**given, **({"bitrate": bitrate} if bitrate else {})}))
+        asked = {**given, **({"bitrate": bitrate} if bitrate else {})}
+        cfg = dict(can.util.load_config(config=asked))
     except can.CanInterfaceNotImplementedError as exc:
         if interface is not None:
             raise BusError(f"{exc}; known python-can interfaces: "
