@@ -15,13 +15,15 @@ import select
 import subprocess
 import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Literal
 
 from dphil.errors import RunError, UsageError
 from dphil.run.fork import ChildProcess, ForkedProcess, die_with_parent
+from dphil.run.hilresult import HilOptions, HilResult
 from dphil.run.roles import ROLES
+from dphil.scenario import Scenario
 
 log = logging.getLogger(__name__)
 
@@ -183,95 +185,102 @@ def role_argv(role: str, python: str, scenario_file: Path, channel: str, mode: s
     return argv
 
 
-def run_processes(sc: Any, opts: Any, out: Path | None, progress: Any, seed: int | None) -> Any:
-    """``dphil hil --processes``: every node its own process on a SocketCAN bus."""
-    import json
-    from dataclasses import replace
-
-    import can
-
-    from dphil.canbus.port import open_bus
-    from dphil.run.hilresult import HilResult
-    from dphil.run.monitor import Monitor
-    from dphil.run.sim import RunResult
-    from dphil.run.traces import load_trace
+def _prepare(sc: Scenario, opts: HilOptions, out: Path | None,
+             seed: int | None) -> tuple[Scenario, Path, Path]:
+    """Checks, the scenario with the seed applied, the nodes' work directory and scenario file."""
     from dphil.scenario import save_scenario
 
     if opts.interface != "socketcan":
         raise UsageError("one process per node needs --interface socketcan (the virtual bus "
                          "works within one process only)")
-    if seed is not None:
-        sc = replace(sc, run=replace(sc.run, seed=seed))
-    channel = opts.resolved_channel()
-    out = out or Path("out") / "hil"
-    work = out / "nodes"
-    work.mkdir(parents=True, exist_ok=True)
-    for stale in work.glob("*.pid"):  # from an earlier run in the same directory
-        stale.unlink()
     if opts.launch == "fork" and (opts.python or any(k.startswith("PYTHON")
                                                      for k in opts.extra_env)):
         raise UsageError("a forked node runs in this interpreter: an other interpreter or "
                          "PYTHON* variables need launch='exec' (--launch exec)")
-    scenario_file = save_scenario(sc, work / "scenario.json")
-    python = opts.python or sys.executable
-    launch: Launch = opts.launch
-    n = sc.run.n_steps
-    start_at = None
-    if opts.mode == "realtime":  # common step 0 for every process
-        start_at = time.time() + opts.start_margin_s
+    if seed is not None:
+        sc = replace(sc, run=replace(sc.run, seed=seed))
+    work = (out or Path("out") / "hil") / "nodes"
+    work.mkdir(parents=True, exist_ok=True)
+    for stale in work.glob("*.pid"):  # from an earlier run in the same directory
+        stale.unlink()
+    return sc, work, save_scenario(sc, work / "scenario.json")
+
+
+class _BusWatch:
+    """The orchestrator's own socket: logs and measures the bus while the nodes run."""
+
+    def __init__(self, sc: Scenario, opts: HilOptions, channel: str, log_path: Path) -> None:
+        import can
+
+        from dphil.canbus.port import open_bus
+        from dphil.run.monitor import Monitor
+
+        self.bus, self.info = open_bus("socketcan", channel, None, receive_own_messages=False)
+        self.monitor = Monitor(log_path, channel, opts.bitrate, opts.stuffing,
+                               sc.run.dt_s if opts.mode == "lockstep" else None)
+        self.notifier = can.Notifier(self.bus, [self.monitor], timeout=0.05)
+
+    def close(self, linger_s: float = 0.0) -> None:
+        time.sleep(linger_s)  # let the monitor read the last frames
+        self.notifier.stop()
+        self.bus.shutdown()
+        self.monitor.stop()
+
+
+def run_processes(sc: Scenario, opts: HilOptions, out: Path | None, progress: Any,
+                  seed: int | None) -> HilResult:
+    """``dphil hil --processes``: every node its own process on a SocketCAN bus.
+
+    Forked children are made before this process starts any thread (the monitor's notifier);
+    the plant, the time master, is started last: gated (fork) or exec'd once the others are
+    READY.  If anything fails, every node still running is stopped and the error raised."""
+    sc, work, scenario_file = _prepare(sc, opts, out, seed)
+    channel = opts.resolved_channel()
+    start_at = time.time() + opts.start_margin_s if opts.mode == "realtime" else None
     group = ProcessGroup(work)
     env = {**os.environ, **opts.extra_env}
 
     def start(role: str, gated: bool = False) -> NodeProcess:
-        argv = role_argv(role, python, scenario_file, channel, opts.mode, opts.trigger,
-                         opts.period_s, opts.timeout_s, work, start_at)
-        return group.start(role, argv, env, launch=launch, gated=gated)
+        argv = role_argv(role, opts.python or sys.executable, scenario_file, channel,
+                         opts.mode, opts.trigger, opts.period_s, opts.timeout_s, work, start_at)
+        return group.start(role, argv, env, launch=opts.launch, gated=gated)
 
     t0 = time.perf_counter()
-    followers: list[NodeProcess] = []
-    plant: NodeProcess | None = None
-    mon_bus = notifier = monitor = None
+    watch: _BusWatch | None = None
     try:
-        # Forked children are made before this process starts any thread (the monitor's
-        # notifier): the plant, the time master, waits at its gate until the others listen.
         followers = [start(r) for r in ROLES if r != "plant"]
-        if launch == "fork":
-            plant = start("plant", gated=True)
-        mon_bus, info = open_bus("socketcan", channel, None, receive_own_messages=False)
-        monitor = Monitor(out / "bus.log", channel, opts.bitrate, opts.stuffing,
-                          sc.run.dt_s if opts.mode == "lockstep" else None)
-        notifier = can.Notifier(mon_bus, [monitor], timeout=0.05)
-        ready_s = max(60.0, opts.timeout_s)
-        group.wait_ready(followers, timeout_s=ready_s)
+        plant = start("plant", gated=True) if opts.launch == "fork" else None
+        watch = _BusWatch(sc, opts, channel, work.parent / "bus.log")
+        group.wait_ready(followers, timeout_s=max(60.0, opts.timeout_s))
         if plant is None:
             plant = start("plant")
         elif isinstance(plant.proc, ForkedProcess):
             plant.proc.release()
-        group.wait_ready([plant], timeout_s=ready_s)
-
-        def poll() -> None:
-            if progress is not None:
-                steps = monitor.meter.frames if monitor is not None else 0  # rough
-                progress(min(n - 1, steps // 9), n, steps)
-
-        group.wait_all(timeout_s=None, on_poll=poll)
+        group.wait_ready([plant], timeout_s=max(60.0, opts.timeout_s))
+        meter, n = watch.monitor.meter, sc.run.n_steps
+        group.wait_all(timeout_s=None, on_poll=None if progress is None else (
+            lambda: progress(min(n - 1, meter.frames // 9), n, meter.frames)))  # rough
         wall = time.perf_counter() - t0
     except BaseException:
         stopped = group.stop()
-        if notifier is not None:
-            notifier.stop()
-        if mon_bus is not None:
-            mon_bus.shutdown()
-        if monitor is not None:
-            monitor.stop()
+        if watch is not None:
+            watch.close()
         if stopped:
             log.warning("stopped nodes %s", ", ".join(stopped))
         raise
-    time.sleep(0.2)  # let the monitor read the last frames
-    notifier.stop()
-    mon_bus.shutdown()
-    monitor.stop()
+    watch.close(linger_s=0.2)
     group.stop()
+    return _collect(sc, opts, work, wall, watch)
+
+
+def _collect(sc: Scenario, opts: HilOptions, work: Path, wall: float,
+             watch: _BusWatch) -> HilResult:
+    """The run put back together from each node's trace (npz) and report (JSON)."""
+    import json
+
+    from dphil.run.sim import RunResult
+    from dphil.run.traces import load_trace
+
     traces: dict[str, Any] = {}
     tx: list[tuple[int, str, float]] = []
     nodes: dict[str, Any] = {}
@@ -286,6 +295,7 @@ def run_processes(sc: Any, opts: Any, out: Path | None, progress: Any, seed: int
             injected[role] = nodes[role].pop("faults")
     frames = {r: nodes[r]["port"]["sent"] for r in ROLES}
     events = sorted((int(k), r, str(t)) for r in ROLES for k, t in nodes[r].pop("events", []))
-    res = RunResult(sc, opts.trigger, sc.run.seed, n, wall, traces, tx, frames, opts.period_s,
-                    events)
-    return HilResult(res, monitor.meter.report().data, info, nodes, monitor.meter, injected)
+    res = RunResult(sc, opts.trigger, sc.run.seed, sc.run.n_steps, wall, traces, tx, frames,
+                    opts.period_s, events)
+    meter = watch.monitor.meter
+    return HilResult(res, meter.report().data, watch.info, nodes, meter, injected)
