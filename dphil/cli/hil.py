@@ -7,6 +7,7 @@ import argparse
 import sys
 from dataclasses import replace
 from pathlib import Path
+from typing import Any
 
 from dphil.canbus.faults import fault_argtype
 from dphil.cli.common import (
@@ -69,44 +70,45 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-def run(args: argparse.Namespace) -> int:
-    """Run the HIL loop and write its outputs."""
-    import can
+def _options(args: argparse.Namespace, sc: Any) -> tuple[Any, Any]:
+    """The scenario with --fault/--fault-seed applied and the HilOptions; ConfigError if the
+    flags do not go together."""
+    from dphil.run.hil import HilOptions
 
-    from dphil.busload.report import format_table, to_json
-    from dphil.cli.progress import progress_bar
-    from dphil.errors import DphilError, SafetyError, UsageError
-    from dphil.report.output import write_json, write_run
-    from dphil.run.hil import HilOptions, run_hil
-
-    sc = scenario_or_report(args, "hil")
-    if sc is None:
-        return 2
     if args.fault or args.fault_seed is not None:
         faults = sc.faults.with_specs(args.fault)
         if args.fault_seed is not None:
             faults = replace(faults, seed=args.fault_seed)
         sc = replace(sc, faults=faults)
     if args.processes and args.interface == "virtual":
-        print("dphil hil: --processes needs a bus that crosses processes "
-              "(--interface socketcan); python-can's virtual bus works within one process",
-              file=sys.stderr)
+        raise ConfigError("--processes needs a bus that crosses processes (--interface "
+                          "socketcan); python-can's virtual bus works within one process")
+    check_period(args.period, args.trigger, sc)
+    if args.trigger == "periodic-matched" and args.period is None:
+        raise ConfigError("periodic-matched needs --period (take it from `dphil compare`)")
+    opts = HilOptions(interface=args.interface, channel=args.channel, bitrate=args.bitrate,
+                      mode=args.mode, processes=args.processes, trigger=args.trigger,
+                      period_s=args.period, stuffing=args.stuffing, timeout_s=args.timeout,
+                      launch=args.launch)
+    return sc, opts
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the HIL loop and write its outputs."""
+    import can
+
+    from dphil.cli.progress import progress_bar
+    from dphil.errors import DphilError, SafetyError, UsageError
+    from dphil.run.hil import run_hil
+
+    sc = scenario_or_report(args, "hil")
+    if sc is None:
         return 2
-    trigger = args.trigger
-    period = args.period
     try:
-        check_period(period, trigger, sc)
+        sc, opts = _options(args, sc)
     except ConfigError as exc:
         print(f"dphil hil: {exc}", file=sys.stderr)
         return 2
-    if trigger == "periodic-matched" and period is None:
-        print("dphil hil: periodic-matched needs --period (take it from `dphil compare`)",
-              file=sys.stderr)
-        return 2
-    opts = HilOptions(interface=args.interface, channel=args.channel, bitrate=args.bitrate,
-                      mode=args.mode, processes=args.processes, trigger=trigger,
-                      period_s=period, stuffing=args.stuffing, timeout_s=args.timeout,
-                      launch=args.launch)
     out = Path(args.out) if args.out else Path("out") / "hil"
     quiet = args.quiet or args.json
     if not quiet:
@@ -127,6 +129,19 @@ def run(args: argparse.Namespace) -> int:
         return 130
     finally:
         close()
+    summary = _write(res, out, args)
+    if args.json:
+        print(dumps(summary))
+    elif not args.quiet:
+        _print(res, summary, sc, out, args.mode)
+    return 0
+
+
+def _write(res: Any, out: Path, args: argparse.Namespace) -> dict[str, Any]:
+    """summary.json, busload.json, the run files and (unless --no-plots) the report."""
+    from dphil.busload.report import to_json
+    from dphil.report.output import write_json, write_run
+
     summary = write_run(res.run, out, plots=not args.no_plots, extra=res.summary())
     (out / "busload.json").write_text(to_json(res.busload) + "\n")
     write_json(out / "summary.json", summary)
@@ -134,24 +149,26 @@ def run(args: argparse.Namespace) -> int:
         from dphil.report.html import write_report
 
         write_report(out)
-    if args.json:
-        print(dumps(summary))
-    elif not args.quiet:
-        from dphil.cli.simulate import print_summary
+    return summary
 
-        print_summary(summary)
-        if args.mode == "realtime":
-            print(f"{'node':12} {'steps':>6} {'p50 ms':>8} {'p99 ms':>8} {'max ms':>8}  "
-                  "(lateness of each step's sends against its scheduled instant)")
-            for role, node in res.nodes.items():
-                lat = node.get("lateness") or {}
-                if lat.get("steps"):
-                    print(f"{role:12} {lat['steps']:>6} {lat['p50_ms']:>8.2f} "
-                          f"{lat['p99_ms']:>8.2f} {lat['max_ms']:>8.2f}")
-        if sc.faults.active:
-            f = summary["faults"]
-            print(f"faults: injected {f['injected_totals']}; rejected by receivers "
-                  f"{f['rejected']}; unbalanced IDs {len(f['unbalanced'])}")
-        print(format_table(res.busload))
-        print(f"bus: {res.bus.describe()}; written to {out}/")
-    return 0
+
+def _print(res: Any, summary: dict[str, Any], sc: Any, out: Path, mode: str) -> None:
+    """The key figures, lateness (real time), faults and the bus-load table."""
+    from dphil.busload.report import format_table
+    from dphil.cli.simulate import print_summary
+
+    print_summary(summary)
+    if mode == "realtime":
+        print(f"{'node':12} {'steps':>6} {'p50 ms':>8} {'p99 ms':>8} {'max ms':>8}  "
+              "(lateness of each step's sends against its scheduled instant)")
+        for role, node in res.nodes.items():
+            lat = node.get("lateness") or {}
+            if lat.get("steps"):
+                print(f"{role:12} {lat['steps']:>6} {lat['p50_ms']:>8.2f} "
+                      f"{lat['p99_ms']:>8.2f} {lat['max_ms']:>8.2f}")
+    if sc.faults.active:
+        f = summary["faults"]
+        print(f"faults: injected {f['injected_totals']}; rejected by receivers "
+              f"{f['rejected']}; unbalanced IDs {len(f['unbalanced'])}")
+    print(format_table(res.busload))
+    print(f"bus: {res.bus.describe()}; written to {out}/")
