@@ -11,12 +11,13 @@ import base64
 import html
 import io
 import json
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from dphil.busload.meter import BusLoadReport
+from dphil.busload.results import BusLoadReport, ComparisonRow
 
 
 def _f(value: float | None, fmt: str = "{:.2f}") -> str:
@@ -33,7 +34,7 @@ def _ratio(a: float | None, b: float | None) -> float | None:
     return a / b
 
 
-def format_table(data: dict[str, Any]) -> str:
+def format_table(data: Mapping[str, Any]) -> str:
     """Terminal table: one row per CAN ID, then totals with and without sim-only traffic."""
     w = data["windows_s"][0]
     lines = [
@@ -69,12 +70,26 @@ def format_table(data: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def to_json(data: dict[str, Any]) -> str:
+def to_json(data: Mapping[str, Any]) -> str:
     """The report as JSON text."""
     return json.dumps(data, indent=2, allow_nan=False)
 
 
-def compare(a: dict[str, Any], b: dict[str, Any]) -> list[dict[str, Any]]:
+def _comparison_row(
+    name: str, fa: int, fb: int, la: float | None, lb: float | None
+) -> ComparisonRow:
+    return {
+        "channel": name,
+        "frames_a": fa,
+        "frames_b": fb,
+        "frames_ratio": _ratio(fa, fb),
+        "load_pct_a": la,
+        "load_pct_b": lb,
+        "load_ratio": _ratio(la, lb),
+    }
+
+
+def compare(a: Mapping[str, Any], b: Mapping[str, Any]) -> list[ComparisonRow]:
     """Per channel, frames and load of run A and run B side by side with the ratio A / B."""
     ca = {c["channel"]: c for c in a["channels"]}
     cb = {c["channel"]: c for c in b["channels"]}
@@ -84,38 +99,24 @@ def compare(a: dict[str, Any], b: dict[str, Any]) -> list[dict[str, Any]]:
     rows = []
     for name in order:
         x, y = ca.get(name), cb.get(name)
-        fa = x["frames"] if x else 0
-        fb = y["frames"] if y else 0
-        la = x["load_pct"] if x else 0.0
-        lb = y["load_pct"] if y else 0.0
         rows.append(
-            {
-                "channel": name,
-                "frames_a": fa,
-                "frames_b": fb,
-                "frames_ratio": _ratio(fa, fb),
-                "load_pct_a": la,
-                "load_pct_b": lb,
-                "load_ratio": _ratio(la, lb),
-            }
+            _comparison_row(
+                name,
+                x["frames"] if x else 0,
+                y["frames"] if y else 0,
+                x["load_pct"] if x else 0.0,
+                y["load_pct"] if y else 0.0,
+            )
         )
     for key in ("total", "operational"):
         ta, tb = a[key], b[key]
         rows.append(
-            {
-                "channel": f"[{key}]",
-                "frames_a": ta["frames"],
-                "frames_b": tb["frames"],
-                "frames_ratio": _ratio(ta["frames"], tb["frames"]),
-                "load_pct_a": ta["load_pct"],
-                "load_pct_b": tb["load_pct"],
-                "load_ratio": _ratio(ta["load_pct"], tb["load_pct"]),
-            }
+            _comparison_row(f"[{key}]", ta["frames"], tb["frames"], ta["load_pct"], tb["load_pct"])
         )
     return rows
 
 
-def format_comparison(rows: list[dict[str, Any]], label_a: str, label_b: str) -> str:
+def format_comparison(rows: Sequence[ComparisonRow], label_a: str, label_b: str) -> str:
     """Terminal table of :func:`compare`."""
     lines = [
         f"A = {label_a}",
@@ -200,14 +201,30 @@ def _html_table(headers: list[str], rows: list[list[Any]]) -> str:
     return f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>"
 
 
-def render_html(
-    report: BusLoadReport,
-    title: str = "dphil bus load",
-    comparison: tuple[list[dict[str, Any]], str, str] | None = None,
-) -> str:
-    """A self-contained HTML page (plots embedded as base64 PNG)."""
-    d = report.data
-    ids = [
+_ID_HEADERS = [
+    "ID",
+    "name",
+    "channel",
+    "frames",
+    "bits",
+    "frames/s",
+    "load %",
+    "peak %",
+    "min ms",
+    "mean ms",
+    "max ms",
+    "jitter ms",
+    "TC",
+]
+_STYLE = (
+    "<style>body{font-family:sans-serif;margin:1.5em}table{border-collapse:collapse;"
+    "font-size:0.85em}td,th{border:1px solid #ccc;padding:2px 6px;text-align:right}"
+    "th{background:#eee}img{max-width:100%}</style></head><body>"
+)
+
+
+def _ids_table(d: Mapping[str, Any]) -> str:
+    rows = [
         [
             r["id_hex"],
             r["name"],
@@ -225,7 +242,11 @@ def render_html(
         ]
         for r in d["ids"]
     ]
-    totals = [
+    return _html_table(_ID_HEADERS, rows)
+
+
+def _totals_table(d: Mapping[str, Any]) -> str:
+    rows: list[list[Any]] = [
         [
             key,
             d[key]["frames"],
@@ -235,60 +256,54 @@ def render_html(
         ]
         for key in ("total", "operational", "sim_only")
     ]
-    parts = [
+    return _html_table(["traffic", "frames", "bits", "load %", "peak load %"], rows)
+
+
+def _comparison_html(rows: Sequence[ComparisonRow], label_a: str, label_b: str) -> list[str]:
+    table = _html_table(
+        ["channel", "frames A", "frames B", "A/B", "load % A", "load % B", "A/B"],
+        [
+            [
+                r["channel"],
+                r["frames_a"],
+                r["frames_b"],
+                _f(r["frames_ratio"]),
+                _f(r["load_pct_a"], "{:.3f}"),
+                _f(r["load_pct_b"], "{:.3f}"),
+                _f(r["load_ratio"]),
+            ]
+            for r in rows
+        ],
+    )
+    title = f"<h2>Comparison: A = {html.escape(label_a)}, B = {html.escape(label_b)}</h2>"
+    return [title, table]
+
+
+def _head_html(d: Mapping[str, Any], title: str) -> list[str]:
+    return [
         "<!DOCTYPE html><html><head><meta charset='utf-8'>",
         f"<title>{html.escape(title)}</title>",
-        "<style>body{font-family:sans-serif;margin:1.5em}table{border-collapse:collapse;"
-        "font-size:0.85em}td,th{border:1px solid #ccc;padding:2px 6px;text-align:right}"
-        "th{background:#eee}img{max-width:100%}</style></head><body>",
+        _STYLE,
         f"<h1>{html.escape(title)}</h1>",
         f"<p>Sources: {html.escape(', '.join(d['sources']) or '-')}<br>"
         f"Nominal bitrate {d['bitrate']:.0f} bit/s; stuffing: {html.escape(d['stuffing_model'])}"
         f"<br>{html.escape(d['fd_model'])}<br>Duration {d['duration_s']:.3f} s; peak load over "
         f"sliding windows of {', '.join(f'{w:g} s' for w in d['windows_s'])}.<br>"
         f"Error frames {d['error_frames']}, bad log lines {d['bad_lines']}.</p>",
-        "<h2>Totals</h2>",
-        _html_table(["traffic", "frames", "bits", "load %", "peak load %"], totals),
-        "<h2>Per CAN ID</h2>",
-        _html_table(
-            [
-                "ID",
-                "name",
-                "channel",
-                "frames",
-                "bits",
-                "frames/s",
-                "load %",
-                "peak %",
-                "min ms",
-                "mean ms",
-                "max ms",
-                "jitter ms",
-                "TC",
-            ],
-            ids,
-        ),
     ]
+
+
+def render_html(
+    report: BusLoadReport,
+    title: str = "dphil bus load",
+    comparison: tuple[Sequence[ComparisonRow], str, str] | None = None,
+) -> str:
+    """A self-contained HTML page (plots embedded as base64 PNG)."""
+    d = report.data
+    parts = _head_html(d, title)
+    parts += ["<h2>Totals</h2>", _totals_table(d), "<h2>Per CAN ID</h2>", _ids_table(d)]
     if comparison is not None:
-        rows, la, lb = comparison
-        parts.append(f"<h2>Comparison: A = {html.escape(la)}, B = {html.escape(lb)}</h2>")
-        parts.append(
-            _html_table(
-                ["channel", "frames A", "frames B", "A/B", "load % A", "load % B", "A/B"],
-                [
-                    [
-                        r["channel"],
-                        r["frames_a"],
-                        r["frames_b"],
-                        _f(r["frames_ratio"]),
-                        _f(r["load_pct_a"], "{:.3f}"),
-                        _f(r["load_pct_b"], "{:.3f}"),
-                        _f(r["load_ratio"]),
-                    ]
-                    for r in rows
-                ],
-            )
-        )
+        parts += _comparison_html(*comparison)
     for name, png in _plots(report):
         parts.append(f"<h2>{html.escape(name)}</h2><img alt='{html.escape(name)}' ")
         parts.append(f"src='data:image/png;base64,{png}'>")

@@ -178,7 +178,7 @@ def classical_stream(
     """Unstuffed classical bit stream SOF..data (before CRC) as (int, number of bits)."""
     n = 0 if is_remote else len(data)
     rtr = 1 if is_remote else 0
-    code = dlc if is_remote else n
+    code = dlc if is_remote or (n == 8 and 8 < dlc < 16) else n  # 8 bytes, DLC 9..15: raw
     if is_extended:
         # SOF, base ID 11, SRR=1, IDE=1, ID ext 18, RTR, r1=0, r0=0, DLC 4
         header = (arbitration_id >> 18) & 0x7FF
@@ -234,8 +234,9 @@ def frame_bits(
 ) -> int:
     """Bits on the wire of one frame, SOF to the end of the intermission.
 
-    ``dlc`` matters for remote frames only (the requested length in their DLC field); for data
-    frames the DLC is ``len(data)``.  Raises ValueError for data longer than the format allows.
+    ``dlc`` matters for remote frames (the requested length in their DLC field) and for raw
+    DLCs 9..15 of 8-byte classical frames (Linux ``len8_dlc``), which go into the DLC field; for
+    other data frames the DLC is ``len(data)``.  Raises ValueError for data longer than allowed.
     """
     mode = Stuffing(stuffing)
     data = bytes(data)

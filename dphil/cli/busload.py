@@ -3,24 +3,63 @@
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from pathlib import Path
 from typing import Any
 
-from dphil.busload.meter import DEFAULT_BITRATE, DEFAULT_WINDOWS, BusLoadMeter, Names, analyse_log
+from dphil.busload.meter import (
+    DEFAULT_BITRATE,
+    DEFAULT_WINDOWS,
+    BusLoadMeter,
+    BusLoadReport,
+    ComparisonRow,
+    Names,
+    analyse_log,
+)
 from dphil.busload.report import compare, format_comparison, format_table, to_json, write_html
 from dphil.canbus.framebits import Stuffing
 from dphil.resources import dbc_path
 
+#: accepted ``--bitrate`` (bit/s) and ``--window`` (s): outside, the figures mean nothing
+BITRATE_RANGE = (1_000.0, 20_000_000.0)
+WINDOW_RANGE = (0.0001, 1_000_000.0)
+#: exit status when a log holds less than its header declares (the report is still written)
+EXIT_INCOMPLETE = 3
 
-def _positive(text: str) -> float:
+Comparison = tuple[list[ComparisonRow], str, str]
+
+EPILOG = (
+    "exit status: 0 analysed (bad lines are counted, warned and skipped); 1 no usable frame in "
+    "LOG; 2 bad input (missing file, directory, unknown format, bad flag value); "
+    f"{EXIT_INCOMPLETE} a log is truncated or corrupt (fewer frames than its file header "
+    "declares: the report is written and covers what could be read)"
+)
+
+
+def _plain(x: float) -> str:
+    """A number as written by hand: 1000, 20000000, 0.0001 (no exponent)."""
+    return format(x, "f").rstrip("0").rstrip(".")
+
+
+def _number_in(text: str, lo: float, hi: float, unit: str) -> float:
     try:
         value = float(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if not value > 0 or value == float("inf"):
-        raise argparse.ArgumentTypeError(f"must be a positive number, got {text!r}")
+        value = math.nan
+    if not (math.isfinite(value) and lo <= value <= hi):
+        raise argparse.ArgumentTypeError(
+            f"must be a number of {unit} from {_plain(lo)} to {_plain(hi)}, got {text!r}"
+        )
     return value
+
+
+def _bitrate(text: str) -> float:
+    return _number_in(text, *BITRATE_RANGE, "bit/s")
+
+
+def _window(text: str) -> float:
+    return _number_in(text, *WINDOW_RANGE, "seconds")
 
 
 def register(subparsers: Any) -> None:
@@ -33,6 +72,7 @@ def register(subparsers: Any) -> None:
             "a fast parser; .asc, .blf and other formats through python-can). Loads are against "
             "a nominal bitrate; peak loads over sliding windows."
         ),
+        epilog=EPILOG,
     )
     p.add_argument("log", type=Path, help="log file (.log candump -L, .asc, .blf, ...)")
     p.add_argument(
@@ -45,9 +85,10 @@ def register(subparsers: Any) -> None:
     )
     p.add_argument(
         "--bitrate",
-        type=_positive,
+        type=_bitrate,
         default=DEFAULT_BITRATE,
-        help=f"nominal bitrate in bit/s (default {DEFAULT_BITRATE})",
+        help=f"nominal bitrate in bit/s, {_plain(BITRATE_RANGE[0])} to {_plain(BITRATE_RANGE[1])} "
+        f"(default {DEFAULT_BITRATE})",
     )
     p.add_argument(
         "--stuffing",
@@ -57,10 +98,11 @@ def register(subparsers: Any) -> None:
     )
     p.add_argument(
         "--window",
-        type=_positive,
+        type=_window,
         action="append",
         metavar="S",
-        help="sliding window for peak load in s; repeatable (default 0.1 and 1)",
+        help=f"sliding window for peak load in s, {_plain(WINDOW_RANGE[0])} to "
+        f"{_plain(WINDOW_RANGE[1])}; repeatable (default 0.1 and 1)",
     )
     p.add_argument("--json", type=Path, metavar="OUT", help="write the report as JSON")
     p.add_argument("--html", type=Path, metavar="OUT", help="write a self-contained HTML report")
@@ -85,10 +127,54 @@ def _warn_bad(meter: BusLoadMeter) -> None:
         print(f"warning: {meter.bad_lines} bad log line(s) skipped:", file=sys.stderr)
         for line in meter.bad_line_examples[:10]:
             print(f"  {line}", file=sys.stderr)
+    for source in meter.incomplete_sources:
+        print(
+            f"warning: {source} is truncated or corrupt: the figures cover only the frames read "
+            f"(exit status {EXIT_INCOMPLETE})",
+            file=sys.stderr,
+        )
+
+
+def _comparison(
+    other: BusLoadMeter, args: argparse.Namespace, data: dict[str, Any]
+) -> tuple[Comparison, dict[str, Any]]:
+    """Print and return the A/B comparison, and the JSON with ``against`` and ``comparison``."""
+    _warn_bad(other)
+    if other.frames == 0 and other.error_frames == 0:
+        print(
+            f"warning: comparison log {args.against} has no usable frame; its side (B) of the "
+            "comparison is all zero",
+            file=sys.stderr,
+        )
+    other_data = other.report().data
+    rows = compare(data, other_data)
+    comparison = (rows, str(args.log), str(args.against))
+    print()
+    print(format_comparison(*comparison))
+    return comparison, dict(data, against=other_data, comparison=rows)
+
+
+def _write(
+    args: argparse.Namespace,
+    report: BusLoadReport,
+    data: dict[str, Any],
+    comparison: Comparison | None,
+) -> int:
+    try:
+        if args.json:
+            args.json.write_text(to_json(data), encoding="utf-8")
+        if args.html:
+            write_html(
+                args.html, report, title=f"dphil bus load: {args.log.name}", comparison=comparison
+            )
+    except (OSError, ValueError) as exc:
+        print(f"dphil busload: error: cannot write report: {exc}", file=sys.stderr)
+        return 2
+    return 0
 
 
 def run(args: argparse.Namespace) -> int:
-    """Analyse, print the table, write JSON/HTML; 2 on bad input, 1 if no frame was usable."""
+    """Analyse, print the table, write JSON/HTML; exit status as in :data:`EPILOG`."""
     try:
         names = None
         if args.dbc is not None:
@@ -102,28 +188,16 @@ def run(args: argparse.Namespace) -> int:
     report = meter.report()
     data = report.data
     print(format_table(data))
-    comparison = None
+    comparison: Comparison | None = None
     if other is not None:
-        _warn_bad(other)
-        other_data = other.report().data
-        rows = compare(data, other_data)
-        comparison = (rows, str(args.log), str(args.against))
-        print()
-        print(format_comparison(*comparison))
-        data = dict(data, against=other_data, comparison=rows)
-    try:
-        if args.json:
-            args.json.write_text(to_json(data), encoding="utf-8")
-        if args.html:
-            write_html(
-                args.html, report, title=f"dphil bus load: {args.log.name}", comparison=comparison
-            )
-    except (OSError, ValueError) as exc:
-        print(f"dphil busload: error: cannot write report: {exc}", file=sys.stderr)
+        comparison, data = _comparison(other, args, data)
+    if _write(args, report, data, comparison):
         return 2
     if meter.frames == 0 and meter.error_frames == 0:
         print(f"dphil busload: error: no usable frame in {args.log}", file=sys.stderr)
         return 1
+    if meter.incomplete_sources or (other is not None and other.incomplete_sources):
+        return EXIT_INCOMPLETE
     return 0
 
 

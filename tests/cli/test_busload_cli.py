@@ -117,3 +117,73 @@ def test_clear_errors(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> Non
         main(["busload", str(log), "--bitrate", "-5"])
     with pytest.raises(SystemExit):
         main(["busload", str(log), "--stuffing", "maybe"])
+
+
+@pytest.mark.parametrize(
+    ("flag", "value", "allowed"),
+    [
+        ("--bitrate", "1e-300", "from 1000 to 20000000"),
+        ("--bitrate", "nan", "from 1000 to 20000000"),
+        ("--bitrate", "inf", "from 1000 to 20000000"),
+        ("--bitrate", "fast", "from 1000 to 20000000"),
+        ("--window", "0", "from 0.0001 to 1000000"),
+        ("--window", "-1", "from 0.0001 to 1000000"),
+        ("--window", "1e-300", "from 0.0001 to 1000000"),
+        ("--window", "nan", "from 0.0001 to 1000000"),
+    ],
+)
+def test_refused_flag_values_say_flag_value_and_range(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], flag: str, value: str, allowed: str
+) -> None:
+    log = _run_log(tmp_path / "st.log", commands_every=5, steps=5)
+    with pytest.raises(SystemExit) as info:
+        main(["busload", str(log), flag, value])
+    assert info.value.code == 2
+    err = capsys.readouterr().err
+    assert "Traceback" not in err
+    last = err.strip().splitlines()[-1]
+    assert f"argument {flag}:" in last and repr(value) in last and allowed in last
+
+
+def test_against_an_empty_log_warns(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    a = _run_log(tmp_path / "a.log", commands_every=5, steps=10)
+    empty = tmp_path / "empty.log"
+    empty.write_text("")
+    out = tmp_path / "cmp.json"
+    assert main(["busload", str(a), "--against", str(empty), "--json", str(out)]) == 0
+    err = capsys.readouterr().err
+    assert f"warning: comparison log {empty} has no usable frame" in err
+    data = json.loads(out.read_text())
+    assert data["against"]["total"]["frames"] == 0
+
+
+def test_a_directory_as_log_says_so(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    folder = tmp_path / "logs.log"
+    folder.mkdir()
+    assert main(["busload", str(folder)]) == 2
+    err = capsys.readouterr().err
+    assert f"{folder}: is a directory" in err and "not found" not in err
+    assert len(err.strip().splitlines()) == 1
+
+
+def test_raw_dlc_and_flagged_ids_in_table_and_json(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    log = tmp_path / "raw.log"
+    log.write_text(
+        "(1.0) vcan0 123#1122334455667788_9\n"
+        "(1.1) vcan0 123#1122334455667788_Z\n"
+        "(1.2) vcan0 123#R8_F\n"
+        "(1.3) vcan0 40000123#00\n"
+        "(1.4) vcan0 123#" + "A" * 10_000_001 + "\n"
+    )
+    out = tmp_path / "r.json"
+    assert main(["busload", str(log), "--json", str(out)]) == 0
+    captured = capsys.readouterr()
+    assert "bad lines: 3" in captured.out
+    assert f"{log}:2: bad raw DLC suffix '_Z'" in captured.err
+    assert f"{log}:4: CAN ID '40000123' has flag bits" in captured.err
+    assert max(len(line) for line in captured.err.splitlines()) < 300  # the 10 MB line is cut
+    data = json.loads(out.read_text())
+    assert data["bad_lines"] == 3 and data["total"]["frames"] == 2
+    assert max(len(x) for x in data["bad_line_examples"]) < 300

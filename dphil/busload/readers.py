@@ -1,0 +1,189 @@
+"""Log files into a meter: one registry from file suffix to reader (as python-can's readers).
+
+:data:`READERS` maps a suffix to a function ``reader(path, meter) -> frames``: dphil's fast
+candump parser for ``.log``, python-can's ASCReader resumed after bad lines for ``.asc``,
+python-can's BLFReader checked against the file header for ``.blf``, and python-can's own reader
+for every other suffix python-can reads (``.csv``, ``.trc``, ``.mf4``, ``.db``, and ``.gz`` of
+those).  Nothing is lost silently: a record python-can yields with fewer data bytes than its DLC,
+a record the meter cannot account and a reader that stops early are counted as bad lines; a BLF
+file holding less than its header declares is counted too and noted in
+:attr:`BusLoadMeter.incomplete_sources`.
+"""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Callable, Iterable
+from pathlib import Path
+from typing import Any
+
+import can
+from can.io.player import MESSAGE_READERS as PYTHON_CAN_READERS
+
+from dphil.busload import blf
+from dphil.busload.accounting import BusLoadMeter
+from dphil.busload.candump import read_candump
+from dphil.errors import LogFormatError
+
+#: reader(path, meter) -> frames accounted
+Reader = Callable[[Path, BusLoadMeter], int]
+
+
+def _describe(exc: BaseException) -> str:
+    text = str(exc)
+    return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
+
+
+def _account(meter: BusLoadMeter, msg: can.Message) -> None:
+    """Account one record of a python-can reader; a record shorter than its DLC is refused."""
+    if not (msg.is_error_frame or msg.is_remote_frame):
+        n = len(msg.data or b"")
+        want = msg.dlc if msg.is_fd else min(msg.dlc, 8)
+        if n < want:
+            raise ValueError(f"DLC {msg.dlc} but {n} data bytes (a frame needs all its bytes)")
+    meter.add_message(msg)
+
+
+def _feed(records: Iterable[can.Message], path: Path, meter: BusLoadMeter) -> tuple[int, int]:
+    """Account every record; returns (frames accounted, records read)."""
+    frames = count = 0
+    try:
+        for msg in records:
+            count += 1
+            try:
+                _account(meter, msg)
+                frames += 1
+            except Exception as exc:  # one bad record: counted, skipped
+                meter.bad_line(f"{path}:record {count}", _describe(exc))
+    except Exception as exc:
+        meter.bad_line(f"{path}:after record {count}", f"reader stopped: {_describe(exc)}")
+    return frames, count
+
+
+def read_with_python_can(path: Path, meter: BusLoadMeter) -> int:
+    """Feed any log python-can reads (CSV, TRC, MF4, ...) to ``meter``.
+
+    python-can's readers stop at a record they cannot parse; the error is reported with the
+    file and the number of records read before it, and what was read is kept.
+    """
+    try:
+        reader = can.LogReader(str(path))
+    except Exception as exc:
+        raise LogFormatError(f"{path}: cannot open as a CAN log: {_describe(exc)}") from exc
+    try:
+        return _feed(reader, path, meter)[0]
+    finally:
+        reader.stop()
+
+
+def read_blf(path: Path, meter: BusLoadMeter) -> int:
+    """Feed a BLF log through python-can's BLFReader, then check it against its header."""
+    try:
+        header = blf.read_header(path)
+        reader = can.BLFReader(str(path))
+    except Exception as exc:
+        raise LogFormatError(f"{path}: not a BLF file: {_describe(exc)}") from exc
+    try:
+        frames, records = _feed(reader, path, meter)
+    finally:
+        reader.stop()
+    warning = blf.check(path, records, header)
+    if warning:
+        meter.incomplete(str(path), warning)
+    return frames
+
+
+class _LineFeed:
+    """Text "file" over a list of lines that remembers the number of the line handed out last."""
+
+    def __init__(self, header: list[str], lines: list[str], start: int) -> None:
+        self._header = list(header)
+        self._lines = lines
+        self.pos = start  # index of the next body line
+        self.closed = False
+
+    def __iter__(self) -> _LineFeed:
+        return self
+
+    def __next__(self) -> str:
+        if self._header:
+            return self._header.pop(0)
+        if self.pos >= len(self._lines):
+            raise StopIteration
+        self.pos += 1
+        return self._lines[self.pos - 1]
+
+    def close(self) -> None:
+        self.closed = True
+
+
+_ASC_DATA_LINE = re.compile(r"^\s*\d+\.\d+\s")
+
+
+def read_asc(path: Path, meter: BusLoadMeter) -> int:
+    """Feed a Vector ASC log to ``meter`` through python-can's ASCReader, surviving bad lines.
+
+    python-can's reader stops at a line it cannot parse; here that line is reported as
+    ``file:line``, counted, and reading resumes after it with the same header.  A frame line
+    with fewer data bytes than its DLC is a bad line too (python-can would give a shorter frame).
+    """
+    lines = path.read_text(encoding="utf-8", errors="replace").splitlines(keepends=True)
+    first = next((i for i, ln in enumerate(lines) if _ASC_DATA_LINE.match(ln)), len(lines))
+    header, start, frames = lines[:first], first, 0
+    while True:
+        feed = _LineFeed(header, lines, start)
+        try:
+            for msg in can.ASCReader(feed):  # type: ignore[arg-type]
+                try:
+                    _account(meter, msg)
+                    frames += 1
+                except Exception as exc:
+                    meter.bad_line(f"{path}:{feed.pos}", _describe(exc))
+            return frames
+        except Exception as exc:
+            meter.bad_line(f"{path}:{feed.pos}", _describe(exc))
+            if feed.pos <= start:  # no progress: give up rather than loop
+                return frames
+            start = feed.pos
+
+
+#: file suffix (lower case) -> reader; python-can's suffixes first, dphil's own readers over them
+READERS: dict[str, Reader] = {suffix: read_with_python_can for suffix in PYTHON_CAN_READERS}
+READERS.update({".gz": read_with_python_can, ".log": read_candump, ".asc": read_asc})
+READERS[".blf"] = read_blf
+
+
+def reader_for(path: Path) -> Reader:
+    """The registered reader of a log file, by its last suffix (case-insensitive)."""
+    suffix = path.suffix.lower()
+    reader = READERS.get(suffix)
+    if reader is None:
+        raise LogFormatError(
+            f"{path}: unknown log format {suffix or '(no suffix)'!r}; "
+            f"known: {', '.join(sorted(READERS))}"
+        )
+    return reader
+
+
+def _check_path(path: Path) -> None:
+    if path.is_dir():
+        raise IsADirectoryError(f"log {path}: is a directory, not a log file")
+    if not path.exists():
+        raise FileNotFoundError(f"log file not found: {path}")
+    if not path.is_file():
+        raise LogFormatError(f"log {path}: not a regular file")
+
+
+def analyse_log(path: str | Path, meter: BusLoadMeter | None = None, **kwargs: Any) -> BusLoadMeter:
+    """Account a whole log file into a meter (a new one from ``kwargs`` if none is given).
+
+    The reader is chosen by suffix from :data:`READERS`; an unknown suffix, a directory or a
+    missing file is refused before anything is read.
+    """
+    path = Path(path)
+    _check_path(path)
+    reader = reader_for(path)
+    meter = meter or BusLoadMeter(**kwargs)
+    meter.sources.append(str(path))
+    reader(path, meter)
+    return meter
