@@ -18,7 +18,7 @@ from collections import defaultdict
 from dataclasses import dataclass
 from enum import Enum
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import can
 import cantools
@@ -267,6 +267,26 @@ def _bind(cmsg: Any) -> tuple[type, dict[str, Any], dict[str, str]] | None:
     if channel == "nmt":
         return NmtCommand, {}, {"command": "Command", "node": "Node"}
     return None
+
+
+class FrameCodec(Protocol):
+    """What a node's port needs of a codec: messages to frames with the sender's E2E counter,
+    frames to messages through the receiver's checks (never raising), and the ID table.  The
+    DBC codec (:class:`Codec`) and the vendor-mapping codec
+    (:class:`dphil.canbus.mapping.MappedCodec`) implement it; mypy checks both."""
+
+    stats: CodecStats
+
+    def encode(self, msg: Message, timestamp: float = 0.0) -> can.Message: ...
+    def decode(self, frame: can.Message) -> DecodeResult: ...
+    def quantize(self, msg: Message) -> Message: ...
+    def ids_of(self, cls: type, key: Any = None) -> list[int]: ...
+    def arbitration_id_of(self, msg: Message) -> int: ...
+    def channel_of(self, arbitration_id: int) -> str | None: ...
+    def name_of(self, arbitration_id: int) -> str | None: ...
+    def is_sim_only(self, arbitration_id: int) -> bool: ...
+    def is_extended(self, arbitration_id: int) -> bool: ...
+    def reset_receiver(self) -> None: ...
 
 
 class Codec:
@@ -533,3 +553,7 @@ def _safe_id(frame: Any) -> int:
         return int(frame.arbitration_id)
     except Exception:
         return -1
+
+
+def _is_a_frame_codec(codec: Codec) -> FrameCodec:  # mypy: Codec is a FrameCodec
+    return codec

@@ -30,6 +30,7 @@ from dphil.canbus.codec import (
     DecodeResult,
     DecodeStatus,
     EncodeError,
+    FrameCodec,
     ReceiverCounters,
     _safe_id,
     frame_type_error,
@@ -853,3 +854,7 @@ class MappedCodec:
     def reset_receiver(self) -> None:
         """Forget all receiver counters (the next frame of each ID is accepted as initial)."""
         self._rx.clear()
+
+
+def _is_a_frame_codec(codec: MappedCodec) -> FrameCodec:  # mypy: MappedCodec is a FrameCodec
+    return codec

@@ -16,7 +16,7 @@ from typing import Any
 
 import can
 
-from dphil.canbus.codec import Codec, DecodeResult
+from dphil.canbus.codec import DecodeResult, FrameCodec
 from dphil.canbus.mapping import NotCarried
 from dphil.errors import BusError
 from dphil.protocol.messages import Message, SimAck, SimSync
@@ -119,7 +119,7 @@ class PortStats:
 class BusPort:
     """Connects one node to one bus through its own codec (its own counters and checks)."""
 
-    def __init__(self, node: Node, bus: can.BusABC, codec: Codec,
+    def __init__(self, node: Node, bus: can.BusABC, codec: FrameCodec,
                  accept: set[int] | None = None,
                  outgoing: Callable[[float, list[Message]], list[Message]] | None = None
                  ) -> None:

@@ -13,6 +13,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from dphil.canbus.codec import FrameCodec
 from dphil.cli.common import add_scenario_args, scenario_from_args
 from dphil.config import ConfigError
 from dphil.control.triggers import policy_name
@@ -57,7 +58,7 @@ def add_role_args(p: argparse.ArgumentParser) -> None:
                         "virtual and vcan*); unarmed, no frame of any kind is sent there")
 
 
-def make_codec(args: argparse.Namespace) -> Any:
+def make_codec(args: argparse.Namespace) -> FrameCodec:
     """The codec for the bus: dphil.dbc, or the user's DBC through a mapping file."""
     from dphil.canbus.codec import Codec
 
@@ -82,7 +83,8 @@ def _limits(role: str, args: argparse.Namespace) -> Any:
     return SafetyLimits(getattr(args, "max_pitch", 1.0), getattr(args, "max_pitch_rate", 0.0))
 
 
-def _open_role_bus(role: str, args: argparse.Namespace, codec: Any, accept: set[int]) -> Any:
+def _open_role_bus(role: str, args: argparse.Namespace, codec: FrameCodec,
+                   accept: set[int]) -> Any:
     """The bus of the role (kernel filters for its IDs where the interface has them)."""
     from dphil.canbus.port import id_filters, open_bus
 

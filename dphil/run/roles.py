@@ -3,7 +3,7 @@ scenario, which node ID it has, and which CAN IDs it listens to."""
 
 from __future__ import annotations
 
-from dphil.canbus.codec import Codec
+from dphil.canbus.codec import FrameCodec
 from dphil.control.triggers import PolicyName, make_policies
 from dphil.model.environment import Environment
 from dphil.nodes.controller import ControllerNode
@@ -55,7 +55,7 @@ def make_node(role: str, sc: Scenario, trigger: PolicyName = "self",
     return ThrusterEcu(n, sc.thrusters[n - 1], sc.protocol, run.dt_s, sc.watchdog)
 
 
-def accepted_ids(role: str, codec: Codec) -> set[int]:
+def accepted_ids(role: str, codec: FrameCodec) -> set[int]:
     """The CAN IDs a role reads; everything else is filtered out (by the kernel on SocketCAN)."""
     check_role(role)
     ids: set[int] = set()
