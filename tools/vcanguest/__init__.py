@@ -1,0 +1,1 @@
+"""The pieces of tools/vcan_guest.py (a QEMU guest with a real vcan0 for the SocketCAN tests)."""
