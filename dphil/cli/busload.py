@@ -74,7 +74,18 @@ def register(subparsers: Any) -> None:
         ),
         epilog=EPILOG,
     )
-    p.add_argument("log", type=Path, help="log file (.log candump -L, .asc, .blf, ...)")
+    p.add_argument("log", type=Path, nargs="?",
+                   help="log file (.log candump -L, .asc, .blf, ...); without it, -i/-c measure "
+                        "a live bus")
+    p.add_argument("-i", "--interface", default=None,
+                   help="live: python-can interface (socketcan, pcan, vector, virtual, ...)")
+    p.add_argument("-c", "--channel", default=None, help="live: channel, e.g. can0 or vcan0")
+    p.add_argument("--duration", type=_window, default=None, metavar="S",
+                   help="live: stop after S seconds (default: at Ctrl-C)")
+    p.add_argument("--log", dest="record", type=Path, default=None, metavar="FILE",
+                   help="live: also record every frame to FILE (format from the suffix, as "
+                        "python-can's logger: .log, .asc, .blf, ...)")
+    p.add_argument("--quiet", action="store_true", help="no table on stdout (warnings only)")
     p.add_argument(
         "--dbc",
         nargs="?",
@@ -84,6 +95,7 @@ def register(subparsers: Any) -> None:
         help="name IDs from this DBC (--dbc alone: the packaged dphil.dbc); without: raw IDs",
     )
     p.add_argument(
+        "-b",
         "--bitrate",
         type=_bitrate,
         default=DEFAULT_BITRATE,
@@ -175,6 +187,18 @@ def _write(
 
 def run(args: argparse.Namespace) -> int:
     """Analyse, print the table, write JSON/HTML; exit status as in :data:`EPILOG`."""
+    if args.log is None:
+        if args.interface is None and args.channel is None:
+            print("dphil busload: error: give a LOG file, or -i/--interface and -c/--channel "
+                  "to measure a live bus", file=sys.stderr)
+            return 2
+        from dphil.cli.busload_live import run_live
+
+        return run_live(args)
+    if args.against is not None and args.record is not None:
+        print("dphil busload: error: --log records a live bus; with a LOG file it does nothing",
+              file=sys.stderr)
+        return 2
     try:
         names = None
         if args.dbc is not None:
@@ -187,7 +211,8 @@ def run(args: argparse.Namespace) -> int:
     _warn_bad(meter)
     report = meter.report()
     data = report.data
-    print(format_table(data))
+    if not args.quiet:
+        print(format_table(data))
     comparison: Comparison | None = None
     if other is not None:
         comparison, data = _comparison(other, args, data)

@@ -142,7 +142,7 @@ def test_refused_flag_values_say_flag_value_and_range(
     err = capsys.readouterr().err
     assert "Traceback" not in err
     last = err.strip().splitlines()[-1]
-    assert f"argument {flag}:" in last and repr(value) in last and allowed in last
+    assert flag in last and repr(value) in last and allowed in last
 
 
 def test_against_an_empty_log_warns(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

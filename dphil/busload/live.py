@@ -1,0 +1,42 @@
+"""Bus load measured live on any python-can bus (as can-utils' canbusload, but per CAN ID and
+per DBC channel, with the same peak windows and TTI statistics as a log): the meter listens
+through a python-can ``Notifier``; optionally every frame is also recorded to a log file.
+Nothing is ever sent."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import can
+
+from dphil.busload.accounting import BusLoadMeter
+
+
+def measure_live(bus: can.BusABC, meter: BusLoadMeter, duration_s: float | None = None,
+                 log_path: Path | None = None, on_tick: Callable[[float], None] | None = None,
+                 tick_s: float = 1.0) -> float:
+    """Feed ``meter`` from ``bus`` until ``duration_s`` has passed (None: until Ctrl-C), calling
+    ``on_tick(elapsed_s)`` about every ``tick_s``; returns the seconds measured.  A
+    KeyboardInterrupt ends the measurement normally: what was measured is kept."""
+    listeners: list[can.Listener] = [meter]
+    writer = can.Logger(str(log_path)) if log_path is not None else None
+    if writer is not None:
+        listeners.append(writer)
+    notifier = can.Notifier(bus, listeners, timeout=0.05)
+    t0 = time.monotonic()
+    try:
+        while duration_s is None or time.monotonic() - t0 < duration_s:
+            left = tick_s if duration_s is None else min(tick_s,
+                                                         duration_s - (time.monotonic() - t0))
+            time.sleep(max(0.0, left))
+            if on_tick is not None:
+                on_tick(time.monotonic() - t0)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        notifier.stop()
+        if writer is not None:
+            writer.stop()
+    return time.monotonic() - t0

@@ -1,0 +1,63 @@
+"""``dphil busload -i IFACE -c CHANNEL``: the live mode of ``dphil busload`` (the table
+refreshed about once a second on a terminal; JSON and HTML written at the end or on Ctrl-C)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from dphil.busload.live import measure_live
+from dphil.busload.meter import DEFAULT_WINDOWS, BusLoadMeter, Names
+from dphil.busload.report import format_table, to_json, write_html
+from dphil.canbus.port import open_bus
+from dphil.errors import BusError
+from dphil.resources import dbc_path
+
+
+def run_live(args: argparse.Namespace) -> int:
+    """Measure the bus until --duration or Ctrl-C; print the table, write --json/--html."""
+    if args.against is not None:
+        print("dphil busload: error: --against compares logs; record the live bus with --log "
+              "and compare the files", file=sys.stderr)
+        return 2
+    try:
+        names = Names.from_dbc(args.dbc or dbc_path()) if args.dbc is not None else None
+        bitrate = None if args.interface in ("virtual", "socketcan") else int(args.bitrate)
+        bus, info = open_bus(args.interface, args.channel, bitrate)
+    except BusError as exc:
+        print(f"dphil busload: error: {exc}", file=sys.stderr)
+        return 1
+    except (OSError, ValueError) as exc:
+        print(f"dphil busload: error: {exc}", file=sys.stderr)
+        return 2
+    meter = BusLoadMeter(bitrate=args.bitrate, stuffing=args.stuffing,
+                         windows=tuple(args.window or DEFAULT_WINDOWS), names=names)
+    live = sys.stdout.isatty() and not args.quiet
+    print(f"dphil busload: measuring {info.describe()} (listening only"
+          f"{f', {args.duration:g} s' if args.duration else ', Ctrl-C to stop'})",
+          file=sys.stderr)
+
+    def refresh(elapsed_s: float) -> None:
+        if live:  # the table in place, about once a second
+            sys.stdout.write("\x1b[H\x1b[2J" + format_table(meter.report().data) +
+                             f"\n{elapsed_s:.0f} s\n")
+            sys.stdout.flush()
+
+    try:
+        measured = measure_live(bus, meter, args.duration, args.record, refresh)
+    finally:
+        bus.shutdown()
+    report = meter.report()
+    if not args.quiet:
+        print(format_table(report.data))
+    print(f"dphil busload: {meter.frames} frames in {measured:.1f} s on {info.describe()}"
+          + (f"; recorded to {args.record}" if args.record else ""), file=sys.stderr)
+    try:
+        if args.json:
+            args.json.write_text(to_json(report.data), encoding="utf-8")
+        if args.html:
+            write_html(args.html, report, title=f"dphil bus load: {info.describe()}")
+    except (OSError, ValueError) as exc:
+        print(f"dphil busload: error: cannot write report: {exc}", file=sys.stderr)
+        return 2
+    return 0

@@ -1,0 +1,47 @@
+"""Live bus load (`dphil busload -i -c`) equals the analysis of a log of the same frames."""
+
+from __future__ import annotations
+
+import json
+import threading
+import time
+
+import can
+
+from dphil.cli.main import main
+
+
+def _sender(channel: str, n: int, started: threading.Event) -> None:
+    bus = can.Bus(interface="virtual", channel=channel)
+    started.wait(5)
+    time.sleep(0.3)  # the meter is listening
+    for k in range(n):
+        data = bytes((k * 7 + i) & 0xFF for i in range(k % 9))
+        bus.send(can.Message(arbitration_id=0x100 + k % 5, data=data, is_extended_id=False))
+        if k % 50 == 0:
+            time.sleep(0.01)
+    bus.shutdown()
+
+
+def test_live_equals_the_log_of_the_same_frames(tmp_path, capsys):
+    channel = "live-test"
+    started = threading.Event()
+    th = threading.Thread(target=_sender, args=(channel, 600, started), daemon=True)
+    th.start()
+    started.set()
+    live_json, rec = tmp_path / "live.json", tmp_path / "rec.log"
+    assert main(["busload", "-i", "virtual", "-c", channel, "--duration", "2", "--quiet",
+                 "--json", str(live_json), "--log", str(rec)]) == 0
+    th.join(5)
+    log_json = tmp_path / "log.json"
+    assert main(["busload", str(rec), "--quiet", "--json", str(log_json)]) == 0
+    live, log = json.loads(live_json.read_text()), json.loads(log_json.read_text())
+    assert live["total"]["frames"] == 600
+    per_id = {r["arbitration_id"]: (r["frames"], r["bits"]) for r in live["ids"]}
+    assert per_id == {r["arbitration_id"]: (r["frames"], r["bits"]) for r in log["ids"]}
+    assert "600 frames" in capsys.readouterr().err
+
+
+def test_live_needs_a_log_or_a_bus(capsys):
+    assert main(["busload"]) == 2
+    assert "-i/--interface" in capsys.readouterr().err
