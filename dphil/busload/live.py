@@ -5,6 +5,7 @@ Nothing is ever sent."""
 
 from __future__ import annotations
 
+import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -16,10 +17,10 @@ from dphil.busload.accounting import BusLoadMeter
 
 def measure_live(bus: can.BusABC, meter: BusLoadMeter, duration_s: float | None = None,
                  log_path: Path | None = None, on_tick: Callable[[float], None] | None = None,
-                 tick_s: float = 1.0) -> float:
-    """Feed ``meter`` from ``bus`` until ``duration_s`` has passed (None: until Ctrl-C), calling
-    ``on_tick(elapsed_s)`` about every ``tick_s``; returns the seconds measured.  A
-    KeyboardInterrupt ends the measurement normally: what was measured is kept."""
+                 tick_s: float = 1.0, stop: threading.Event | None = None) -> float:
+    """Feed ``meter`` from ``bus`` until ``duration_s`` has passed or ``stop`` is set (neither:
+    until Ctrl-C), calling ``on_tick(elapsed_s)`` about every ``tick_s``; returns the seconds
+    measured.  A KeyboardInterrupt ends the measurement normally: what was measured is kept."""
     listeners: list[can.Listener] = [meter]
     writer = can.Logger(str(log_path)) if log_path is not None else None
     if writer is not None:
@@ -27,10 +28,11 @@ def measure_live(bus: can.BusABC, meter: BusLoadMeter, duration_s: float | None 
     notifier = can.Notifier(bus, listeners, timeout=0.05)
     t0 = time.monotonic()
     try:
-        while duration_s is None or time.monotonic() - t0 < duration_s:
+        stop = stop or threading.Event()
+        while not stop.is_set() and (duration_s is None or time.monotonic() - t0 < duration_s):
             left = tick_s if duration_s is None else min(tick_s,
                                                          duration_s - (time.monotonic() - t0))
-            time.sleep(max(0.0, left))
+            stop.wait(max(0.0, left))
             if on_tick is not None:
                 on_tick(time.monotonic() - t0)
     except KeyboardInterrupt:

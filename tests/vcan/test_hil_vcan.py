@@ -9,6 +9,7 @@ import json
 import os
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -141,3 +142,35 @@ def test_faults_same_in_processes_as_in_one_process(artefact_dir: Path) -> None:
     a = frames_from_log(artefact_dir / "multi" / "bus.log", COMMAND_IDS)
     b = frames_from_log(artefact_dir / "single" / "bus.log", COMMAND_IDS)
     assert [(round(t, 6), i, d) for t, i, d in a] == [(round(t, 6), i, d) for t, i, d in b]
+
+
+def test_live_busload_equals_canbusload_on_cangen_traffic(artefact_dir: Path) -> None:
+    """dphil's live meter and canbusload -e, both listening while can-utils' cangen (a
+    generator dphil did not write) sends 400 random frames: the same frames and bits."""
+    import threading
+
+    import can
+
+    from dphil.busload.live import measure_live
+    from dphil.busload.meter import BusLoadMeter
+
+    bus = can.Bus(interface="socketcan", channel=canutils.interface())
+    meter = BusLoadMeter(bitrate=250_000, stuffing="exact")
+    stop = threading.Event()
+    th = threading.Thread(target=measure_live, args=(bus, meter),
+                          kwargs={"stop": stop, "tick_s": 0.1}, daemon=True)
+
+    def during() -> None:
+        th.start()
+        time.sleep(0.5)
+        subprocess.run([canutils.require_tool("cangen"), canutils.interface(), "-n", "400",
+                        "-g", "1", "-L", "r", "-D", "r", "-I", "r"], check=True, timeout=WAIT_S)
+
+    run = canutils.run_canbusload(2.5, during=during, mode="-e")
+    stop.set()
+    th.join(WAIT_S)
+    bus.shutdown()
+    (artefact_dir / "canbusload.txt").write_text(run.text)
+    frames, bits, _ = run.totals()
+    assert frames == meter.frames == 400
+    assert bits == meter.report().data["total"]["bits"]
