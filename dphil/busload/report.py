@@ -145,6 +145,43 @@ def _png(fig: Any) -> str:
     return base64.b64encode(buf.getvalue()).decode("ascii")
 
 
+def _channel_chart(plt: Any, chans: list[dict[str, Any]], bitrate: float) -> Any:
+    """Mean load per channel on a log scale, so that the self-triggered command channels
+    (hundredths of a percent) are as readable as the 100-Hz position frames; each bar labelled."""
+    fig, ax = plt.subplots(figsize=(max(6.0, 0.42 * len(chans) + 2), 3.8))
+    names = [c["channel"] for c in chans]
+    loads = [c["load_pct"] or 0.0 for c in chans]
+    colors = ["tab:gray" if c["sim_only"] else "tab:blue" for c in chans]
+    ax.bar(names, [v if v > 0 else float("nan") for v in loads], color=colors)
+    if any(v > 0 for v in loads):
+        ax.set_yscale("log")
+    for x, v in enumerate(loads):
+        if v > 0:
+            ax.annotate(f"{v:.3g}", (x, v), ha="center", va="bottom", fontsize=6,
+                        xytext=(0, 1), textcoords="offset points", rotation=90)
+    ax.set_ylabel("mean load % (log scale)")
+    ax.set_title(f"Load per channel at {bitrate:.0f} bit/s (grey: simulation only)")
+    ax.tick_params(axis="x", rotation=90)
+    ax.margins(y=0.25)
+    return fig
+
+
+def _histogram(ax: Any, gaps_ms: np.ndarray) -> None:
+    """Inter-arrival histogram with plain millisecond ticks; intervals that are all equal (a
+    cyclic message) are said in words instead of an empty-looking bar."""
+    lo, hi = float(gaps_ms.min()), float(gaps_ms.max())
+    if hi - lo <= 1e-6 * max(1.0, abs(hi)):
+        ax.text(0.5, 0.5, f"all {len(gaps_ms)} intervals\n{lo:.2f} ms", ha="center",
+                va="center", transform=ax.transAxes, fontsize=9)
+        ax.set_xticks([])
+        ax.set_yticks([])
+        return
+    ax.hist(gaps_ms, bins=40)
+    ax.ticklabel_format(axis="both", style="plain", useOffset=False)
+    ax.tick_params(labelsize=7)
+    ax.set_xlabel("ms", fontsize=7)
+
+
 def _plots(report: BusLoadReport) -> list[tuple[str, str]]:
     """(title, base64 PNG) for load per channel, load over time, inter-arrival histograms."""
     import matplotlib
@@ -155,15 +192,7 @@ def _plots(report: BusLoadReport) -> list[tuple[str, str]]:
     data = report.data
     out = []
     chans = data["channels"]
-    fig, ax = plt.subplots(figsize=(max(6.0, 0.35 * len(chans) + 2), 3.5))
-    names = [c["channel"] for c in chans]
-    loads = [c["load_pct"] or 0.0 for c in chans]
-    colors = ["tab:gray" if c["sim_only"] else "tab:blue" for c in chans]
-    ax.bar(names, loads, color=colors)
-    ax.set_ylabel("mean load %")
-    ax.set_title(f"Load per channel at {data['bitrate']:.0f} bit/s (grey: simulation only)")
-    ax.tick_params(axis="x", rotation=90)
-    out.append(("Load per channel", _png(fig)))
+    out.append(("Load per channel", _png(_channel_chart(plt, chans, data["bitrate"]))))
 
     if len(report.timeline_t):
         fig, ax = plt.subplots(figsize=(8, 3))
@@ -182,9 +211,8 @@ def _plots(report: BusLoadReport) -> list[tuple[str, str]]:
         nrow = (len(hist) + ncol - 1) // ncol
         fig, axes = plt.subplots(nrow, ncol, figsize=(12, 2.2 * nrow), squeeze=False)
         for ax, (name, gaps) in zip(axes.flat, hist, strict=False):
-            ax.hist(np.asarray(gaps) * 1e3, bins=40)
+            _histogram(ax, np.asarray(gaps) * 1e3)
             ax.set_title(name, fontsize=9)
-            ax.tick_params(labelsize=7)
         for ax in list(axes.flat)[len(hist) :]:
             ax.axis("off")
         fig.suptitle("Inter-arrival time histograms [ms]")
