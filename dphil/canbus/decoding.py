@@ -1,0 +1,145 @@
+"""What a receiver makes of a frame, whichever codec decoded it: the statuses (only OK and
+OK_SOME_LOST are applied), the result, the counts per message and status, the receiver-side
+alive-counter check, and the :class:`FrameCodec` protocol every codec implements."""
+
+from __future__ import annotations
+
+from collections import defaultdict
+from dataclasses import dataclass
+from enum import Enum
+from typing import Any, Protocol
+
+import can
+
+from dphil.canbus import e2e
+from dphil.protocol.messages import Message
+
+
+class DecodeStatus(Enum):
+    """Outcome of decoding one frame; only OK and OK_SOME_LOST are applied."""
+
+    OK = "OK"
+    OK_SOME_LOST = "OK_SOME_LOST"
+    REPEATED = "REPEATED"
+    WRONG_SEQUENCE = "WRONG_SEQUENCE"
+    CRC_ERROR = "CRC_ERROR"
+    UNKNOWN_ID = "UNKNOWN_ID"
+    BAD_LENGTH = "BAD_LENGTH"
+    OUT_OF_RANGE = "OUT_OF_RANGE"
+    WRONG_FRAME_TYPE = "WRONG_FRAME_TYPE"  # remote frame, or CAN FD on a classical message
+    DECODE_ERROR = "DECODE_ERROR"
+
+
+def frame_type_error(frame: can.Message, fd_message: bool) -> str | None:
+    """Why ``frame`` cannot carry a message of its ID (None if it can): a remote frame has no
+    data; a CAN FD frame on a classical message (or the reverse) is not what its DBC defines."""
+    if frame.is_remote_frame:
+        return "remote frame"
+    if bool(frame.is_fd) != fd_message:
+        return "CAN FD frame on a classical CAN message" if frame.is_fd else \
+            "classical frame on a CAN FD message"
+    return None
+
+
+_APPLIED = (DecodeStatus.OK, DecodeStatus.OK_SOME_LOST)
+
+
+@dataclass(frozen=True, slots=True)
+class DecodeResult:
+    """What a receiver gets for one frame: the message (if it may be applied) and why not."""
+
+    status: DecodeStatus
+    arbitration_id: int
+    name: str | None = None
+    message: Message | None = None
+    lost: int = 0
+    detail: str = ""
+
+    @property
+    def ok(self) -> bool:
+        """True if ``message`` is valid and may be applied."""
+        return self.status in _APPLIED
+
+
+class CodecStats:
+    """Receiver-side counts per message name and status, plus frames lost by counter gaps."""
+
+    def __init__(self) -> None:
+        self.counts: dict[str, dict[str, int]] = defaultdict(lambda: defaultdict(int))
+        self.lost: dict[str, int] = defaultdict(int)
+
+    def add(self, name: str, status: DecodeStatus, lost: int = 0) -> None:
+        """Count one decoded frame."""
+        self.counts[name][status.value] += 1
+        if lost:
+            self.lost[name] += lost
+
+    def total(self, status: DecodeStatus | None = None) -> int:
+        """Frames counted with ``status`` (all frames if None)."""
+        if status is None:
+            return sum(sum(c.values()) for c in self.counts.values())
+        return sum(c.get(status.value, 0) for c in self.counts.values())
+
+    def rejected(self) -> int:
+        """Frames whose value was not applied."""
+        return self.total() - self.total(DecodeStatus.OK) - self.total(DecodeStatus.OK_SOME_LOST)
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready: {"messages": {name: {status: n}}, "lost": {name: n}, "totals": {...}}."""
+        totals: dict[str, int] = defaultdict(int)
+        for per in self.counts.values():
+            for status, n in per.items():
+                totals[status] += n
+        return {
+            "messages": {k: dict(sorted(v.items())) for k, v in sorted(self.counts.items())},
+            "lost": dict(sorted(self.lost.items())),
+            "totals": dict(sorted(totals.items())),
+        }
+
+
+class ReceiverCounters:
+    """Receiver-side alive-counter state, one checker per CAN ID, and the mapping of its E2E
+    verdict to a :class:`DecodeStatus` (shared by every codec, so all classify alike)."""
+
+    def __init__(self, max_delta: int) -> None:
+        self.max_delta = max_delta
+        self._checkers: dict[int, e2e.CounterChecker] = {}
+
+    def classify(self, arb: int, counter: int) -> tuple[DecodeStatus, int]:
+        """(status, frames lost) of a frame with a valid CRC carrying ``counter``."""
+        checker = self._checkers.get(arb)
+        if checker is None:
+            checker = self._checkers[arb] = e2e.CounterChecker(self.max_delta)
+        check = checker.check(counter)
+        st = check.status
+        if st is e2e.E2EStatus.REPEATED:
+            return DecodeStatus.REPEATED, 0
+        if st is e2e.E2EStatus.WRONG_SEQUENCE or st is e2e.E2EStatus.ERROR:
+            return DecodeStatus.WRONG_SEQUENCE, 0
+        if st is e2e.E2EStatus.OK_SOME_LOST:
+            return DecodeStatus.OK_SOME_LOST, check.lost
+        return DecodeStatus.OK, 0
+
+    def clear(self) -> None:
+        """Forget every reference counter (the next frame of each ID is accepted as initial)."""
+        self._checkers.clear()
+
+
+class FrameCodec(Protocol):
+    """What a node's port needs of a codec: messages to frames with the sender's E2E counter,
+    frames to messages through the receiver's checks (never raising), and the ID table.  The
+    DBC codec (:class:`Codec`) and the vendor-mapping codec
+    (:class:`dphil.canbus.mapping.MappedCodec`) implement it; mypy checks both."""
+
+    stats: CodecStats
+
+    def encode(self, msg: Message, timestamp: float = 0.0) -> can.Message: ...
+    def decode(self, frame: can.Message) -> DecodeResult: ...
+    def quantize(self, msg: Message) -> Message: ...
+    def ids_of(self, cls: type, key: Any = None) -> list[int]: ...
+    def arbitration_id_of(self, msg: Message) -> int: ...
+    def channel_of(self, arbitration_id: int) -> str | None: ...
+    def name_of(self, arbitration_id: int) -> str | None: ...
+    def is_sim_only(self, arbitration_id: int) -> bool: ...
+    def is_extended(self, arbitration_id: int) -> bool: ...
+    def reset_receiver(self) -> None: ...
