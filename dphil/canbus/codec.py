@@ -28,7 +28,10 @@ from dphil.canbus.decoding import (
     DecodeResult,
     DecodeStatus,
     FrameCodec,
+    Passed,
     ReceiverCounters,
+    WireCheck,
+    check_frame,
     frame_type_error,
 )
 from dphil.errors import DbcError, EncodeError
@@ -77,6 +80,7 @@ class _Spec:
 
     __slots__ = (
         "channel",
+        "check",
         "cls",
         "cmsg",
         "data_id",
@@ -102,6 +106,7 @@ class _Spec:
         self.data_id: int | None = None
         if {"CRC", "AliveCounter"} <= names:
             self.data_id = int(_attr(dbc, "E2E_DataID", cmsg.frame_id))
+        self.check = _wire_check(self.name, self.length, bool(cmsg.is_fd), self.data_id)
         fields = []
         for attr, sig_name in attrs.items():
             sig = cmsg.get_signal_by_name(sig_name)
@@ -123,6 +128,15 @@ class _Spec:
                 )
             )
         self.fields: tuple[_Field, ...] = tuple(fields)
+
+
+def _wire_check(name: str, length: int, fd: bool, data_id: int | None) -> WireCheck:
+    """dphil.dbc's E2E layout: CRC-8 in byte 0, alive counter in the low nibble of byte 1."""
+    if data_id is None:
+        return WireCheck(name, length, fd)
+    return WireCheck(name, length, fd,
+                     crc_ok=lambda d: d[e2e.CRC_BYTE] == e2e.e2e_crc(data_id, d),
+                     counter=lambda d: d[e2e.COUNTER_BYTE] & 0x0F)
 
 
 def _attr(attributes: Any, name: str, default: Any) -> Any:
@@ -363,29 +377,10 @@ class Codec:
             detail = "29-bit ID" if frame.is_extended_id else ""
             return DecodeResult(DecodeStatus.UNKNOWN_ID, arb, detail=detail)
         name = spec.name
-        wrong = frame_type_error(frame, bool(spec.cmsg.is_fd))
-        if wrong is not None:
-            return DecodeResult(DecodeStatus.WRONG_FRAME_TYPE, arb, name, detail=wrong)
-        data = bytes(frame.data or b"")
-        if len(data) != spec.length:
-            return DecodeResult(
-                DecodeStatus.BAD_LENGTH,
-                arb,
-                name,
-                detail=f"{len(data)} bytes, expected {spec.length}",
-            )
-        lost = 0
-        status = DecodeStatus.OK
-        data_id = spec.data_id
-        if data_id is not None:
-            if data[e2e.CRC_BYTE] != e2e.e2e_crc(data_id, data):
-                return DecodeResult(DecodeStatus.CRC_ERROR, arb, name)
-            counter = data[e2e.COUNTER_BYTE] & 0x0F
-            status, lost = self._rx.classify(arb, counter)
-            if status is DecodeStatus.REPEATED:
-                return DecodeResult(status, arb, name)
-            if status is DecodeStatus.WRONG_SEQUENCE:
-                return DecodeResult(status, arb, name, detail=f"counter {counter}")
+        passed = check_frame(frame, spec.check, self._rx)
+        if not isinstance(passed, Passed):
+            return passed
+        data, status, lost = passed
         decoded = spec.cmsg.decode(data, decode_choices=False)
         kwargs = dict(spec.fixed)
         for f in spec.fields:

@@ -5,9 +5,10 @@ alive-counter check, and the :class:`FrameCodec` protocol every codec implements
 from __future__ import annotations
 
 from collections import defaultdict
+from collections.abc import Callable
 from dataclasses import dataclass
 from enum import Enum
-from typing import Any, Protocol
+from typing import Any, NamedTuple, Protocol
 
 import can
 
@@ -143,3 +144,49 @@ class FrameCodec(Protocol):
     def is_sim_only(self, arbitration_id: int) -> bool: ...
     def is_extended(self, arbitration_id: int) -> bool: ...
     def reset_receiver(self) -> None: ...
+
+
+@dataclass(frozen=True, slots=True)
+class WireCheck:
+    """What the receiver's checks need of one message: its name, length, frame type and, for
+    E2E-protected messages, how to check its CRC and read its alive counter."""
+
+    name: str
+    length: int
+    fd: bool
+    crc_ok: Callable[[bytes], bool] | None = None
+    counter: Callable[[bytes], int] | None = None
+
+
+class Passed(NamedTuple):
+    """A frame that passed every check: its payload, OK or OK_SOME_LOST, frames lost before."""
+
+    data: bytes
+    status: DecodeStatus
+    lost: int
+
+
+def check_frame(frame: can.Message, check: WireCheck, rx: ReceiverCounters,
+                result: type[DecodeResult] = DecodeResult) -> DecodeResult | Passed:
+    """The one decode ladder of every codec, after the ID is known: frame type, length, CRC,
+    alive counter.  The first check that fails gives the (rejected) result, else :class:`Passed`;
+    the codec then decodes the signals and checks their ranges."""
+    arb = int(frame.arbitration_id)
+    wrong = frame_type_error(frame, check.fd)
+    if wrong is not None:
+        return result(DecodeStatus.WRONG_FRAME_TYPE, arb, check.name, detail=wrong)
+    data = bytes(frame.data or b"")
+    if len(data) != check.length:
+        return result(DecodeStatus.BAD_LENGTH, arb, check.name,
+                      detail=f"{len(data)} bytes, expected {check.length}")
+    if check.crc_ok is not None and not check.crc_ok(data):
+        return result(DecodeStatus.CRC_ERROR, arb, check.name)
+    status, lost = DecodeStatus.OK, 0
+    if check.counter is not None:
+        value = check.counter(data)
+        status, lost = rx.classify(arb, value)
+        if status is DecodeStatus.REPEATED:
+            return result(status, arb, check.name)
+        if status is DecodeStatus.WRONG_SEQUENCE:
+            return result(status, arb, check.name, detail=f"counter {value}")
+    return Passed(data, status, lost)

@@ -31,9 +31,9 @@ from dphil.canbus.codec import (
     FrameCodec,
     ReceiverCounters,
     _safe_id,
-    frame_type_error,
 )
 from dphil.canbus.codec import _key_of_msg as _key_of
+from dphil.canbus.decoding import Passed, check_frame
 from dphil.canbus.mapping_build import MappingBuilder
 from dphil.canbus.mapping_model import (
     MappedDecodeResult,
@@ -201,25 +201,12 @@ class MappedCodec(MappingBuilder):
                 f"{'29' if frame.is_extended_id else '11'}-bit ID; {spec.name} has the other")
             return MappedDecodeResult(DecodeStatus.UNKNOWN_ID, arb, detail=detail)
         name = spec.name
-        wrong = frame_type_error(frame, bool(spec.cmsg.is_fd))
-        if wrong is not None:
-            return MappedDecodeResult(DecodeStatus.WRONG_FRAME_TYPE, arb, name, detail=wrong)
-        data = bytes(frame.data or b"")
-        if len(data) != spec.length:
-            return MappedDecodeResult(DecodeStatus.BAD_LENGTH, arb, name,
-                                      detail=f"{len(data)} bytes, expected {spec.length}")
-        if spec.crc_byte is not None and data[spec.crc_byte] != _crc(spec.data_id, data,
-                                                                     spec.crc_byte):
-            return MappedDecodeResult(DecodeStatus.CRC_ERROR, arb, name)
+        passed = check_frame(frame, spec.wire_check(), self._rx, MappedDecodeResult)
+        if not isinstance(passed, Passed):
+            assert isinstance(passed, MappedDecodeResult)
+            return passed
+        data, status, lost = passed
         raw = spec.cmsg.decode(data, decode_choices=False, scaling=False)
-        status, lost = DecodeStatus.OK, 0
-        if spec.counter is not None:
-            value = int(raw[spec.counter])
-            status, lost = self._rx.classify(arb, value)
-            if status is DecodeStatus.REPEATED:
-                return MappedDecodeResult(status, arb, name)
-            if status is DecodeStatus.WRONG_SEQUENCE:
-                return MappedDecodeResult(status, arb, name, detail=f"counter {value}")
         messages = []
         for binding in spec.bindings:
             msg, why = unpack(binding, raw)

@@ -16,6 +16,7 @@ from dphil.canbus.codec import (
     DecodeResult,
     EncodeError,
 )
+from dphil.canbus.decoding import WireCheck
 from dphil.config import ConfigError
 from dphil.protocol.messages import (
     THRUSTERS,
@@ -180,8 +181,8 @@ class _Binding:
 class _Spec:
     """One mapped DBC message: its bindings, constants, E2E signals and sender-side state."""
 
-    __slots__ = ("bindings", "cmsg", "counter", "crc_byte", "data_id", "extended", "fixed",
-                 "frame_id", "length", "name", "state")
+    __slots__ = ("_check", "bindings", "cmsg", "counter", "crc_byte", "data_id", "extended",
+                 "fixed", "frame_id", "length", "name", "state")
 
     def __init__(self, cmsg: Any) -> None:
         self.cmsg = cmsg
@@ -195,6 +196,20 @@ class _Spec:
         self.counter: str | None = None
         self.crc_byte: int | None = None
         self.data_id = 0
+        self._check: WireCheck | None = None
+
+    def wire_check(self) -> WireCheck:
+        """The receiver's checks of this message (built once its E2E signals are known)."""
+        if self._check is None:
+            crc_byte, counter, data_id = self.crc_byte, self.counter, self.data_id
+            cmsg = self.cmsg
+            self._check = WireCheck(
+                self.name, self.length, bool(cmsg.is_fd),
+                crc_ok=None if crc_byte is None else (
+                    lambda d: d[crc_byte] == _crc(data_id, d, crc_byte)),
+                counter=None if counter is None else (
+                    lambda d: int(cmsg.decode(d, decode_choices=False, scaling=False)[counter])))
+        return self._check
 
 
 @dataclass(frozen=True, slots=True)
