@@ -33,6 +33,7 @@ from dphil.canbus.decoding import (
     WireCheck,
     check_frame,
     frame_type_error,
+    never_raising,
 )
 from dphil.errors import DbcError, EncodeError
 from dphil.protocol.messages import (
@@ -354,19 +355,7 @@ class Codec:
 
     def decode(self, frame: can.Message) -> DecodeResult:
         """Classify and decode one frame; never raises, whatever the frame holds."""
-        try:
-            result = self._decode(frame)
-        except Exception as exc:  # a receiver must survive any frame
-            arb = _safe_id(frame)
-            spec = self._by_id.get(arb)
-            result = DecodeResult(
-                DecodeStatus.DECODE_ERROR,
-                arb,
-                spec.name if spec else None,
-                detail=f"{type(exc).__name__}: {exc}",
-            )
-        self.stats.add(result.name or f"0x{result.arbitration_id:X}", result.status, result.lost)
-        return result
+        return never_raising(self._decode, frame, self.name_of, self.stats)
 
     def _decode(self, frame: can.Message) -> DecodeResult:
         arb = int(frame.arbitration_id)

@@ -190,3 +190,21 @@ def check_frame(frame: can.Message, check: WireCheck, rx: ReceiverCounters,
         if status is DecodeStatus.WRONG_SEQUENCE:
             return result(status, arb, check.name, detail=f"counter {value}")
     return Passed(data, status, lost)
+
+
+def never_raising(decode: Callable[[can.Message], DecodeResult], frame: can.Message,
+                  name_of: Callable[[int], str | None], stats: CodecStats,
+                  result: type[DecodeResult] = DecodeResult) -> DecodeResult:
+    """``decode(frame)``, or a DECODE_ERROR result if it raised (a receiver must survive any
+    frame); either way counted in ``stats``."""
+    try:
+        res = decode(frame)
+    except Exception as exc:
+        try:
+            arb = int(frame.arbitration_id)
+        except Exception:
+            arb = -1
+        res = result(DecodeStatus.DECODE_ERROR, arb, name_of(arb),
+                     detail=f"{type(exc).__name__}: {exc}")
+    stats.add(res.name or f"0x{res.arbitration_id:X}", res.status, res.lost)
+    return res

@@ -1,16 +1,7 @@
 """The fault grammar (``KIND:TARGET:ARG``, docs/faults.md), the ``[faults]`` table of a scenario and
 what a fault wrapper counts; no python-can here, so that a scenario (and every node) can name
-faults without importing the bus.  The wrapper itself is :mod:`dphil.canbus.faults`.
-
-Why: the receivers' E2E checks (CRC, alive counter), the ECUs' command watchdogs and the
-ports' bounded send retry must be exercised by a reproducible run, not by luck.  Each node's
-bus is wrapped in a :class:`FaultyBus`; the faults of a run are ``KIND:TARGET:ARG`` strings
-(``--fault drop:p1:0.05``, ``[faults] specs = [...]`` in a scenario), see docs/faults.md.
-
-Determinism: every (spec, CAN ID) pair of a node has its own random stream, seeded from the
-fault seed, the role, the spec and the ID, and draws exactly one number per frame of that ID
-the node hands to ``send()``.  Same scenario, seed and traffic -> the same faults, bit for
-bit, whatever the wall clock does and whatever the other nodes or other channels do.
+faults without importing the bus.  The wrapper that injects them, and why and how
+deterministically, is :mod:`dphil.canbus.faults`.
 """
 
 from __future__ import annotations

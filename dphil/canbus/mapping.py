@@ -30,10 +30,9 @@ from dphil.canbus.codec import (
     EncodeError,
     FrameCodec,
     ReceiverCounters,
-    _safe_id,
 )
 from dphil.canbus.codec import _key_of_msg as _key_of
-from dphil.canbus.decoding import Passed, check_frame
+from dphil.canbus.decoding import Passed, check_frame, never_raising
 from dphil.canbus.mapping_build import MappingBuilder
 from dphil.canbus.mapping_model import (
     MappedDecodeResult,
@@ -180,15 +179,8 @@ class MappedCodec(MappingBuilder):
 
     def decode(self, frame: can.Message) -> MappedDecodeResult:
         """Classify and decode one frame; never raises, whatever the frame holds."""
-        try:
-            result = self._decode(frame)
-        except Exception as exc:  # a receiver must survive any frame
-            arb = _safe_id(frame)
-            spec = self._specs.get(arb)
-            result = MappedDecodeResult(DecodeStatus.DECODE_ERROR, arb,
-                                        spec.name if spec else None,
-                                        detail=f"{type(exc).__name__}: {exc}")
-        self.stats.add(result.name or f"0x{result.arbitration_id:X}", result.status, result.lost)
+        result = never_raising(self._decode, frame, self.name_of, self.stats, MappedDecodeResult)
+        assert isinstance(result, MappedDecodeResult)
         return result
 
     def _decode(self, frame: can.Message) -> MappedDecodeResult:
