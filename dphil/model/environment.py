@@ -33,7 +33,6 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.integrate import trapezoid
 
 from dphil.model.current import CurrentParams
 from dphil.model.waves import (
@@ -313,6 +312,8 @@ class Environment:
             return 0.0
         band = np.geomspace(wind.f_min_hz, wind.f_max_hz, 4001)
         spec = norsok_wind_spectrum(band, wind.mean_speed_mps, wind.reference_height_m)
+        from scipy.integrate import trapezoid  # here: scipy costs 0.3 s to import
+
         return float(trapezoid(spec, band))
 
     def series(self, heading_deg: float = 140.0) -> dict[str, np.ndarray]:

@@ -12,7 +12,6 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.special import i1, k1
 
 from dphil.config import FieldError, require
 from dphil.model.wind import COMPONENTS_ALLOWED, MAX_COMPONENTS
@@ -164,5 +163,7 @@ def ursell_reflection(omega_radps: np.ndarray | float, draft_m: float) -> np.nda
     """Reflection coefficient |R| of a fixed vertical barrier of draft d in deep water."""
     kd = np.asarray(omega_radps, dtype=float) ** 2 / G_MPS2 * draft_m
     # Ursell (1947): |R| = pi I1(kd) / sqrt(pi^2 I1(kd)^2 + K1(kd)^2), k = omega^2/g
+    from scipy.special import i1, k1  # here: scipy costs 0.3 s to import
+
     a = math.pi * i1(kd)
     return a / np.sqrt(a * a + k1(kd) ** 2)
