@@ -17,10 +17,10 @@ from typing import Any, cast
 import can
 import numpy as np
 
-from dphil.busload.figures import FD_MODEL, Figures, KeyInfo, stuffing_model
+from dphil.busload.figures import FD_MODEL, FD_MODEL_BRS, Figures, KeyInfo, stuffing_model
 from dphil.busload.names import Names
 from dphil.busload.results import BusLoadReport, ReportData
-from dphil.canbus.framebits import BitCounter, Stuffing, message_bits
+from dphil.canbus.framebits import BitCounter, Stuffing, fd_phase_bits, message_bits
 
 DEFAULT_BITRATE = 250_000
 DEFAULT_WINDOWS: tuple[float, ...] = (0.1, 1.0)
@@ -57,10 +57,20 @@ class BusLoadMeter(can.Listener):
         stuffing: Stuffing | str = Stuffing.EXACT,
         windows: Iterable[float] = DEFAULT_WINDOWS,
         names: Names | None = None,
+        data_bitrate: float | None = None,
     ) -> None:
         if not (isinstance(bitrate, int | float) and math.isfinite(bitrate) and bitrate > 0):
             raise ValueError(f"bitrate must be a positive number of bit/s, got {bitrate!r}")
+        if data_bitrate is not None and not (
+                isinstance(data_bitrate, int | float) and math.isfinite(data_bitrate)
+                and data_bitrate >= bitrate):
+            raise ValueError(f"data bitrate must be a number of bit/s >= the nominal {bitrate!r}, "
+                             f"got {data_bitrate!r}")
         self.bitrate = float(bitrate)
+        #: CAN FD data-phase bitrate: BRS frames' data phase counts at this bit time
+        self.data_bitrate = None if data_bitrate is None else float(data_bitrate)
+        self._fd_idx = array("Q")  # frames whose bus time is less than bits / bitrate
+        self._fd_saving = array("d")  # ... by this many nominal bit times
         self.stuffing = Stuffing(stuffing)
         self.windows = tuple(float(w) for w in windows)
         if not self.windows or any(not (math.isfinite(w) and w > 0) for w in self.windows):
@@ -125,6 +135,13 @@ class BusLoadMeter(can.Listener):
             )
             return
         bits = message_bits(msg, self.stuffing)
+        if self.data_bitrate is not None and msg.bitrate_switch:
+            _, data_bits = fd_phase_bits(int(msg.arbitration_id), bytes(msg.data or b""),
+                                         is_extended=bool(msg.is_extended_id),
+                                         error_state_indicator=bool(msg.error_state_indicator),
+                                         stuffing=self.stuffing)
+            self._fd_idx.append(len(self._ts))
+            self._fd_saving.append(data_bits * (1.0 - self.bitrate / self.data_bitrate))
         self._ts.append(ts)
         self._bits.append(bits)
         self._key.append(self._index(int(msg.arbitration_id) | bool(msg.is_extended_id) << 31))
@@ -189,7 +206,12 @@ class BusLoadMeter(can.Listener):
             bits = np.frombuffer(self._bits, dtype=np.uint32).astype(np.int64)
             keys = np.frombuffer(self._key, dtype=np.uint32).copy()
             key_list = list(self._key_list)
-        return Figures(ts, bits, keys, self._infos(key_list), self.bitrate, self.windows)
+            busy = None
+            if len(self._fd_idx):  # bus time in nominal bit times: the data phase is shorter
+                busy = bits.astype(np.float64)
+                busy[np.frombuffer(self._fd_idx, dtype=np.uint64)] -= np.frombuffer(
+                    self._fd_saving, dtype=np.float64)
+        return Figures(ts, bits, keys, self._infos(key_list), self.bitrate, self.windows, busy)
 
     def report(self) -> BusLoadReport:
         """Compute all figures from what has been accounted so far."""
@@ -197,9 +219,10 @@ class BusLoadMeter(can.Listener):
         ids, channels, intervals = fig.rows()
         data: ReportData = {
             "bitrate": self.bitrate,
+            "data_bitrate": self.data_bitrate,
             "stuffing": self.stuffing.value,
             "stuffing_model": stuffing_model(self.stuffing),
-            "fd_model": FD_MODEL,
+            "fd_model": FD_MODEL if self.data_bitrate is None else FD_MODEL_BRS,
             "windows_s": list(self.windows),
             "sources": list(self.sources),
             "start_s": fig.start_s,

@@ -20,6 +20,12 @@ FD_MODEL = (
     "up to 16 bytes, 33 above), dynamic stuffing over header and data only; none/worst as the "
     "Linux kernel's can_frame_bits; all bits at the nominal bit time (BRS not time-weighted)"
 )
+FD_MODEL_BRS = (
+    "CAN FD: ISO 11898-1:2015 frame, header 22/41 bits, CRC field with fixed stuff bits (28 bits "
+    "up to 16 bytes, 33 above), dynamic stuffing over header and data only; frames with BRS: "
+    "ESI, DLC, data, the CRC field and their stuff bits at the data bitrate, the rest at the "
+    "nominal one (loads are bus time; bits are bits)"
+)
 MAX_TIMELINE_BINS = 20_000
 
 #: (arbitration ID, extended, what the DBC says) of each accounted key, in first-seen order
@@ -65,9 +71,13 @@ class Figures:
         infos: list[KeyInfo],
         bitrate: float,
         windows: tuple[float, ...],
+        busy: np.ndarray | None = None,
     ) -> None:
         order = np.argsort(ts, kind="stable")
         self.ts, self.bits, self.keys = ts[order], bits[order], keys[order]
+        #: each frame's time on the bus in nominal bit times (its bits, but for CAN FD frames
+        #: whose data phase runs at the data bitrate); loads and peaks are computed from it
+        self.busy = self.bits if busy is None else busy[order]
         self.n = len(ts)
         self.duration = float(self.ts[-1] - self.ts[0]) if self.n >= 2 else 0.0
         self.start_s = float(self.ts[0]) if self.n else None
@@ -83,8 +93,8 @@ class Figures:
         """Frames per second over the log's duration (None for a log without duration)."""
         return frames / self.duration if self.duration > 0 else None
 
-    def load(self, nbits: int) -> float | None:
-        """Mean load % of ``nbits`` over the log's duration."""
+    def load(self, nbits: float) -> float | None:
+        """Mean load % of ``nbits`` (nominal bit times) over the log's duration."""
         if self.duration <= 0:
             return None
         return 100.0 * nbits / (self.bitrate * self.duration)
@@ -97,11 +107,11 @@ class Figures:
         ends = np.searchsorted(t, t + window, side="left")
         in_window = cum[ends] - cum[: len(t)]
         i = int(np.argmax(in_window))
-        best = int(in_window[i])
+        best = float(in_window[i])
         return {
             "load_pct": 100.0 * best / (self.bitrate * window),
             "start_s": float(t[i]),
-            "bits": best,
+            "bits": round(best),  # nominal bit times (= bits unless CAN FD with BRS)
         }
 
     def peaks(self, t: np.ndarray, b: np.ndarray) -> dict[str, float]:
@@ -112,12 +122,13 @@ class Figures:
         """Frames, bits, loads and peaks of all frames or of the frames selected by a mask."""
         t = self.ts if sel is None else self.ts[sel]
         b = self.bits if sel is None else self.bits[sel]
-        peak = {wkey(w): self.peak(t, b, w) for w in self.windows}
+        u = self.busy if sel is None else self.busy[sel]
+        peak = {wkey(w): self.peak(t, u, w) for w in self.windows}
         return {
             "frames": len(t),
             "bits": int(b.sum()),
             "frames_per_s": self.rate(len(t)),
-            "load_pct": self.load(int(b.sum())),
+            "load_pct": self.load(float(u.sum())),
             "peak_load_pct": peak[wkey(self.windows[0])]["load_pct"],
             "peak": peak,
         }
@@ -139,17 +150,18 @@ class Figures:
         intervals: dict[str, np.ndarray] = {}
         for k, (arb, ext, info) in enumerate(self.infos):
             sel = grouped[bounds[k] : bounds[k + 1]]
-            t, b = self.ts[sel], self.bits[sel]
+            t, b, u = self.ts[sel], self.bits[sel], self.busy[sel]
             gaps = np.diff(t)
-            rows.append(self._id_row(arb, ext, info, t, b, gaps))
+            rows.append(self._id_row(arb, ext, info, t, b, u, gaps))
             before = intervals.get(info.channel)
             intervals[info.channel] = gaps if before is None else np.concatenate([before, gaps])
         return rows, intervals
 
     def _id_row(
-        self, arb: int, ext: bool, info: IdInfo, t: np.ndarray, b: np.ndarray, gaps: np.ndarray
+        self, arb: int, ext: bool, info: IdInfo, t: np.ndarray, b: np.ndarray, u: np.ndarray,
+        gaps: np.ndarray,
     ) -> IdRow:
-        peak = self.peaks(t, b)
+        peak = self.peaks(t, u)
         row: IdRow = {
             "arbitration_id": arb,
             "id_hex": raw_name(arb, ext),
@@ -160,7 +172,7 @@ class Figures:
             "frames": len(t),
             "bits": int(b.sum()),
             "frames_per_s": self.rate(len(t)),
-            "load_pct": self.load(int(b.sum())),
+            "load_pct": self.load(float(u.sum())),
             "peak": peak,
             "interval_s": interval_stats(gaps),
             "peak_load_pct": peak[wkey(self.windows[0])],
@@ -189,8 +201,8 @@ class Figures:
             mask = np.isin(self.keys, members[name])
             t = self.ts[mask]
             ch["frames_per_s"] = self.rate(ch["frames"])
-            ch["load_pct"] = self.load(ch["bits"])
-            ch["peak"] = self.peaks(t, self.bits[mask])
+            ch["load_pct"] = self.load(float(self.busy[mask].sum()))
+            ch["peak"] = self.peaks(t, self.busy[mask])
             ch["peak_load_pct"] = ch["peak"][wkey(self.windows[0])]
             ch["interval_s"] = interval_stats(np.diff(t))
             if name in CHANNELS:
@@ -203,7 +215,7 @@ class Figures:
 
     def timeline(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Load % in consecutive bins of the shortest window (coarser for very long logs)."""
-        ts, bits, operational = self.ts, self.bits, ~self.is_sim
+        ts, bits, operational = self.ts, self.busy, ~self.is_sim
         span = float(ts[-1] - ts[0])
         width = self.windows[0]
         if span / width > MAX_TIMELINE_BINS:

@@ -94,6 +94,7 @@ class ReportData(TypedDict):
     """The whole of ``busload.json`` (``timeline`` only when there was a frame)."""
 
     bitrate: float
+    data_bitrate: float | None
     stuffing: str
     stuffing_model: str
     fd_model: str

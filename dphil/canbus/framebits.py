@@ -34,8 +34,13 @@ CRC delimiter 1, ACK slot, ACK delimiter, EOF 7 and IFS 3.
   condition right after the last data bit is covered by the first fixed stuff bit (not counted
   twice).  The CRC field has fixed stuffing only, so its length does not depend on the CRC value.
 
-All bits are counted as nominal bit times: the bit-rate switch (BRS) is not time-weighted, so for
-FD frames with BRS the load is an upper bound.
+``frame_bits`` counts bits, all alike.  For the time a BRS frame takes, :func:`fd_phase_bits`
+splits them into the nominal phase (SOF to BRS, the CRC delimiter, ACK, EOF, IFS) and the data
+phase (ESI, DLC, data, the CRC field without its delimiter, and the stuff bits among them), as
+ISO 11898-1 switches at the sample points of BRS and of the CRC delimiter; counting those two
+bits whole at the nominal rate errs by less than one bit time.  The bus-load meter weights the
+data phase at ``--data-bitrate``; without it every bit is a nominal bit time (an upper bound,
+as the kernel's ``can_frame_bits``).
 """
 
 from __future__ import annotations
@@ -159,12 +164,13 @@ def stuff_count(stream: int, nbits: int) -> int:
     return total
 
 
-def _fd_dynamic_stuff(stream: int, nbits: int) -> int:
-    """Dynamic stuff bits of an FD header + data; one due after the last bit is not counted."""
+def _fd_dynamic_stuff(stream: int, nbits: int, split: int = 0) -> int:
+    """Dynamic stuff bits of an FD header + data; one due after the last bit is not counted.
+    With ``split``, only those inserted after one of the first ``split`` bits."""
     state, total = 0, 0
     for i in range(nbits - 1, -1, -1):
         state, c = _stuff_step(state, (stream >> i) & 1)
-        if c and i > 0:
+        if c and i > 0 and (not split or nbits - i <= split):
             total += 1
     return total
 
@@ -267,6 +273,30 @@ def frame_bits(
     stream = stream << 15 | crc15(stream, nbits)
     nbits += 15
     return nbits + stuff_count(stream, nbits) + _FOOTER_IFS
+
+
+def fd_phase_bits(arbitration_id: int, data: bytes, *, is_extended: bool = False,
+                  error_state_indicator: bool = False,
+                  stuffing: Stuffing | str = Stuffing.EXACT) -> tuple[int, int]:
+    """(nominal-phase bits, data-phase bits) of a CAN FD frame sent with BRS; they add up to
+    :func:`frame_bits`.  The nominal phase ends with BRS (17 bits from SOF with an 11-bit ID, 36
+    with a 29-bit ID; a stuff bit right after BRS is in the data phase) and resumes at the CRC
+    delimiter; worst-case stuffing puts a stuff bit every four bits of the arbitration."""
+    mode = Stuffing(stuffing)
+    total = frame_bits(arbitration_id, data, is_extended=is_extended, is_fd=True,
+                       bitrate_switch=True, error_state_indicator=error_state_indicator,
+                       stuffing=mode)
+    arb_bits = 36 if is_extended else 17  # SOF .. BRS
+    if mode is Stuffing.NONE:
+        stuff = 0
+    elif mode is Stuffing.WORST:
+        stuff = arb_bits // 4
+    else:
+        stream, nbits = fd_stream(arbitration_id, data, is_extended, True, error_state_indicator)
+        # a stuff bit after BRS itself already goes at the data rate (the switch is at BRS)
+        stuff = _fd_dynamic_stuff(stream, nbits, split=arb_bits - 1)
+    nominal = arb_bits + stuff + 1 + _FD_FOOTER_IFS  # + CRC delimiter, ACK, EOF, IFS
+    return nominal, total - nominal
 
 
 def message_bits(msg: can.Message, stuffing: Stuffing | str = Stuffing.EXACT) -> int:

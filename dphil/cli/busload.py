@@ -103,6 +103,14 @@ def register(subparsers: Any) -> None:
         f"(default {DEFAULT_BITRATE})",
     )
     p.add_argument(
+        "--data-bitrate",
+        type=_bitrate,
+        default=None,
+        metavar="B",
+        help="CAN FD data-phase bitrate in bit/s: frames with BRS count their data phase at this "
+        "bit time (default: every bit at the nominal bitrate, an upper bound)",
+    )
+    p.add_argument(
         "--stuffing",
         choices=[s.value for s in Stuffing],
         default=Stuffing.EXACT.value,
@@ -130,6 +138,7 @@ def _analyse(path: Path, args: argparse.Namespace, names: Names | None) -> BusLo
         stuffing=args.stuffing,
         windows=tuple(args.window or DEFAULT_WINDOWS),
         names=names,
+        data_bitrate=args.data_bitrate,
     )
     return analyse_log(path, meter)
 

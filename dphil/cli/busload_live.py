@@ -31,7 +31,8 @@ def run_live(args: argparse.Namespace) -> int:
         print(f"dphil busload: error: {exc}", file=sys.stderr)
         return 2
     meter = BusLoadMeter(bitrate=args.bitrate, stuffing=args.stuffing,
-                         windows=tuple(args.window or DEFAULT_WINDOWS), names=names)
+                         windows=tuple(args.window or DEFAULT_WINDOWS), names=names,
+                         data_bitrate=args.data_bitrate)
     live = sys.stdout.isatty() and not args.quiet
     print(f"dphil busload: measuring {info.describe()} (listening only"
           f"{f', {args.duration:g} s' if args.duration else ', Ctrl-C to stop'})",
