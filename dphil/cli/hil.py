@@ -34,8 +34,11 @@ def register(sub: argparse._SubParsersAction) -> None:
                     "bus-load totals), DIR/busload.json, DIR/bus.log (candump) and the plots.",
     )
     add_scenario_args(p)
-    p.add_argument("-i", "--interface", default="virtual", choices=["virtual", "socketcan"],
-                   help="python-can interface (default: virtual, all nodes in this process)")
+    p.add_argument("-i", "--interface", default="inproc",
+                   choices=["inproc", "virtual", "socketcan"],
+                   help="inproc (default): every node in this process on dphil's in-process "
+                        "python-can bus (one frame to every receiver, no copies); virtual: "
+                        "python-can's virtual bus; socketcan: vcan0 and the like")
     p.add_argument("-c", "--channel", default=None,
                    help="bus channel (default: a private virtual channel, or vcan0); only "
                         "virtual and vcan* buses: every node here is simulated")
@@ -80,9 +83,9 @@ def _options(args: argparse.Namespace, sc: Any) -> tuple[Any, Any]:
         if args.fault_seed is not None:
             faults = replace(faults, seed=args.fault_seed)
         sc = replace(sc, faults=faults)
-    if args.processes and args.interface == "virtual":
+    if args.processes and args.interface in ("virtual", "inproc"):
         raise ConfigError("--processes needs a bus that crosses processes (--interface "
-                          "socketcan); python-can's virtual bus works within one process")
+                          f"socketcan); {args.interface} works within one process")
     check_period(args.period, args.trigger, sc)
     if args.trigger == "periodic-matched" and args.period is None:
         raise ConfigError("periodic-matched needs --period (take it from `dphil compare`)")

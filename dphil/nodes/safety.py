@@ -38,7 +38,7 @@ class SafetyLimits:
 
 def reaches_hardware(interface: str, channel: str | None) -> bool:
     """False only for buses that cannot reach a real thruster (virtual, vcan*)."""
-    if interface == "virtual":
+    if interface in ("virtual", "inproc"):  # python-can virtual, dphil.canbus.inproc
         return False
     return not (interface == "socketcan" and (channel or "").startswith("vcan"))
 

@@ -2,10 +2,13 @@
 nodes (the same node objects as ``dphil simulate``), every frame is logged in candump format and
 measured by the bus-load engine on the bus itself.
 
-Transports: python-can ``virtual`` with every node in this process (the default; works on every
-machine), or SocketCAN (vcan0, can0) in this process or with each node its own OS process
-(``processes=True``, see dphil.run.processes).  Time: lockstep (deterministic, as fast as
-possible) or real time (wall clock; lateness of every send is reported).
+Transports: dphil's in-process bus ``inproc`` (dphil.canbus.inproc; the default: every node in
+this process, one read-only frame fanned out per send, filters on delivery), python-can's
+``virtual`` bus (also in this process, kept as the reference), or SocketCAN (vcan0, can0) in
+this process or with each node its own OS process (``processes=True``, see
+dphil.run.processes).  Time: lockstep (deterministic, as fast as possible) or real time (wall
+clock; lateness of every send is reported).  In real time with every node in this process one
+pacing loop steps them all (dphil.run.realtime.run_paced).
 """
 
 from __future__ import annotations
@@ -13,23 +16,23 @@ from __future__ import annotations
 __all__ = ["HilOptions", "HilResult", "Mode", "fault_summary", "frames_from_log", "reconcile",
            "run_hil"]
 
-import threading
 import time
 from pathlib import Path
 from typing import Any
 
 import can
 
+from dphil.canbus import inproc  # registers interface "inproc" with python-can
 from dphil.canbus.codec import Codec
 from dphil.canbus.faults import FaultyBus, wrap_bus
 from dphil.canbus.port import BusInfo, BusPort, id_filters, open_bus
-from dphil.errors import SafetyError
+from dphil.errors import SafetyError, UsageError
 from dphil.nodes.controller import ControllerNode
 from dphil.nodes.plant import PlantNode
 from dphil.run.hilresult import HilOptions, HilResult, Mode, fault_summary, reconcile
 from dphil.run.lockstep import run_inprocess
 from dphil.run.monitor import Monitor, _MonitorPort, frames_from_log
-from dphil.run.realtime import lateness_stats, run_realtime
+from dphil.run.realtime import lateness_stats, pacing, run_paced
 from dphil.run.roles import ROLES, accepted_ids, make_node
 from dphil.run.sim import Loop, RunResult, collect_events, collect_traces
 from dphil.scenario import Scenario
@@ -39,8 +42,8 @@ from firmware_sim.ecu import ThrusterEcu
 def _open(opts: HilOptions, channel: str, filters: list[dict[str, Any]] | None
           ) -> tuple[can.BusABC, BusInfo]:
     kwargs: dict[str, Any] = {}
-    if opts.interface == "socketcan":
-        kwargs["receive_own_messages"] = False
+    if opts.interface in ("socketcan", inproc.INTERFACE):
+        kwargs["receive_own_messages"] = False  # inproc: filters applied on delivery
     else:
         # python-can filters a virtual bus in recv(), and recv(timeout=0) then returns None at
         # the first frame that does not match, leaving the rest queued: filter in the port
@@ -60,6 +63,9 @@ def run_hil(sc: Scenario, opts: HilOptions, out: Path | None = None,
             f"virtual or vcan*, and attach single roles to real buses with `dphil controller "
             f"--arm`, `dphil ecu`, `dphil plant`")
     if opts.processes:
+        if opts.interface == inproc.INTERFACE:
+            raise UsageError("one process per node needs --interface socketcan (the inproc "
+                             "bus works within one process only)")
         from dphil.run.processes import run_processes
 
         return run_processes(sc, opts, out, progress, seed)
@@ -83,17 +89,22 @@ def run_hil(sc: Scenario, opts: HilOptions, out: Path | None = None,
             bus, _ = _open(opts, channel, id_filters(accept))
             if sc.faults.active:  # the monitor's socket stays clean: it sees the wire
                 bus = wrap_bus(bus, role, sc.faults.specs, sc.faults.seed_for(run_seed),
-                               clock, codec=codec, track_sent=opts.mode == "lockstep")
+                               clock, codec=codec, track_sent=opts.mode == "lockstep",
+                               error_frames=_error_frames(opts.interface))
             ports.append(BusPort(node, bus, codec, accept))
         for p in ports:
             p.node.start(n)
         t0 = time.perf_counter()
+        scheduling = None
         if opts.mode == "lockstep":
             run_inprocess(ports, n, dt, _MonitorPort(mon_bus, monitor), progress,
                           opts.timeout_s)
         else:
-            t_start[0] = time.monotonic() + 0.2
-            _run_realtime_threads(ports, mon_bus, monitor, n, dt, progress, t_start[0])
+            with pacing(len(ports), opts.sched_fifo) as how:
+                t_start[0] = time.monotonic() + 0.2
+                run_paced(ports, n, dt, t_start[0], _MonitorPort(mon_bus, monitor), progress,
+                          settle_s=0.05 if opts.interface == "socketcan" else 0.0)
+            scheduling = how.to_dict()
         wall = time.perf_counter() - t0
     finally:
         for p in ports:
@@ -110,7 +121,14 @@ def run_hil(sc: Scenario, opts: HilOptions, out: Path | None = None,
                     collect_events([p.node for p in ports]))
     nodes = {p.node.name: _node_report(p, opts.mode) for p in ports}
     faults = {p.node.name: p.bus.report() for p in ports if isinstance(p.bus, FaultyBus)}
-    return HilResult(res, monitor.meter.report().data, info, nodes, monitor.meter, faults)
+    return HilResult(res, monitor.meter.report().data, info, nodes, monitor.meter, faults,
+                     scheduling)
+
+
+def _error_frames(interface: str) -> str:
+    """Where a fault wrapper puts its error frames: on the wire where the bus carries them
+    (inproc does, like virtual and vcan; FaultyBus detects the latter two itself)."""
+    return "tx" if interface == inproc.INTERFACE else "auto"
 
 
 def _node_report(port: BusPort, mode: str) -> dict[str, Any]:
@@ -118,45 +136,4 @@ def _node_report(port: BusPort, mode: str) -> dict[str, Any]:
     if mode == "realtime":
         rep["lateness"] = lateness_stats(port.stats.lateness_s)
     return rep
-
-
-def _run_realtime_threads(ports: list[BusPort], mon_bus: can.BusABC, monitor: Monitor,
-                          n: int, dt: float, progress: Any, t0: float) -> None:
-    """Every node in its own thread on the wall clock; the monitor on a notifier thread."""
-    notifier = can.Notifier(mon_bus, [monitor], timeout=0.05)
-    stop = threading.Event()
-    errors: list[BaseException] = []
-
-    def body(port: BusPort) -> None:
-        try:
-            run_realtime(port, n, dt, t0, stop)
-        except BaseException as exc:  # report, and stop the others
-            errors.append(exc)
-            stop.set()
-
-    threads = [threading.Thread(target=body, args=(p,), name=p.node.name, daemon=True)
-               for p in ports]
-    for th in threads:
-        th.start()
-    try:
-        every = max(1, n // 200)
-        while any(th.is_alive() for th in threads):
-            time.sleep(0.1)
-            if progress is not None:
-                k = min(n - 1, int((time.monotonic() - t0) / dt))
-                if k % every < 10:
-                    progress(max(0, k), n, sum(p.stats.sent for p in ports))
-    except KeyboardInterrupt:
-        stop.set()
-        raise
-    finally:
-        if any(th.is_alive() for th in threads) and not errors:
-            stop.set()  # interrupted: ask every node thread to stop before the buses go
-        for th in threads:
-            th.join(timeout=5.0)
-        time.sleep(0.05)
-        notifier.stop()
-    if errors:
-        raise RuntimeError(f"a node failed: {errors[0]!r}") from errors[0]
-
 

@@ -22,8 +22,10 @@ Mode = Literal["lockstep", "realtime"]
 class HilOptions:
     """How a HIL run is wired."""
 
-    interface: str = "virtual"
-    channel: str | None = None  # None: a private virtual channel / vcan0 for socketcan
+    #: "inproc" (dphil.canbus.inproc, every node in this process; the default), "virtual"
+    #: (python-can's VirtualBus, in this process) or "socketcan"
+    interface: str = "inproc"
+    channel: str | None = None  # None: a private inproc/virtual channel, vcan0 for socketcan
     bitrate: int = 250_000  # nominal bitrate for the bus-load figures (vcan has none)
     mode: Mode = "lockstep"
     processes: bool = False
@@ -35,12 +37,16 @@ class HilOptions:
     launch: Literal["fork", "exec"] = "fork"  # fork this process (imports done) or exec python
     start_margin_s: float = 3.0  # realtime with processes: step 0 this long after the start
     extra_env: dict[str, str] = field(default_factory=dict)
+    #: realtime, one process: try SCHED_FIFO for the pacing thread (kept only if permitted)
+    sched_fifo: bool = True
 
     def resolved_channel(self) -> str:
-        """The channel to use: given, or a fresh private virtual channel, or vcan0."""
+        """The channel to use: given, or a fresh private in-process channel, or vcan0."""
         if self.channel:
             return self.channel
-        return f"dphil-{uuid.uuid4().hex[:8]}" if self.interface == "virtual" else "vcan0"
+        if self.interface in ("inproc", "virtual"):
+            return f"dphil-{uuid.uuid4().hex[:8]}"
+        return "vcan0"
 
 
 @dataclass
@@ -53,6 +59,8 @@ class HilResult:
     nodes: dict[str, Any]  # per role: port and codec statistics, lateness
     meter: BusLoadMeter
     injected: dict[str, Any] = field(default_factory=dict)  # per role: what the faults did
+    #: real time in one process: how the pacing loop was scheduled (realtime.Pacing.to_dict)
+    realtime: dict[str, Any] | None = None
 
     def summary(self) -> dict[str, Any]:
         """The simulate schema plus the bus-load totals and per-node statistics."""
@@ -73,6 +81,8 @@ class HilResult:
             ],
         }
         s["nodes"] = self.nodes
+        if self.realtime is not None:
+            s["realtime"] = self.realtime
         s["faults"] = fault_summary(self)
         return s
 

@@ -9,8 +9,10 @@ Protocol for step k (t_k = k dt), the same order as the in-process simulation:
 3. each ECU, on SimAck(controller, k), steps and sends its feedback, then SimAck(ecuN, k).
 
 A CAN bus delivers frames in one global order, so everything a node sent before its ack has
-reached the others before the ack does.  When all nodes share one process (the virtual bus), one
+reached the others before the ack does.  When all nodes share one process (inproc, virtual), one
 loop steps them in that order and only SimSync is sent; acks are needed only across processes.
+On a bus that delivers within ``send()`` (dphil.canbus.inproc, ``delivers_in_send``) that loop
+does no bookkeeping of what is still in flight: draining a port takes everything sent to it.
 """
 
 from __future__ import annotations
@@ -38,6 +40,9 @@ def run_inprocess(ports: Sequence[BusPort], n_steps: int, dt_s: float,
     plant = ports[0]
     every = max(1, n_steps // 200)
     watchers = [*ports, *([monitor] if monitor is not None else [])]
+    if all(delivers_in_send(p.bus) for p in watchers):
+        _run_delivered(ports, n_steps, dt_s, monitor, progress)
+        return
     expected = {id(p): 0 for p in watchers}
 
     def account(sender: BusPort) -> None:
@@ -87,6 +92,58 @@ def run_inprocess(ports: Sequence[BusPort], n_steps: int, dt_s: float,
             account(port)
     for port in watchers:  # what was sent in the last step reaches its receivers too
         settle(port, n_steps * dt_s)
+
+
+def delivers_in_send(bus: object) -> bool:
+    """True if a frame sent on the channel of ``bus`` is in every receiver's queue when
+    ``send()`` returns (dphil.canbus.inproc; a fault wrapper's inner bus counts)."""
+    inner = getattr(bus, "inner", bus)
+    return bool(getattr(inner, "delivers_in_send", False))
+
+
+def _run_delivered(ports: Sequence[BusPort], n_steps: int, dt_s: float,
+                   monitor: BusPort | None, progress: Progress | None) -> None:
+    """:func:`run_inprocess` on a bus that delivers within ``send()``: the same steps in the
+    same order, without counting frames in flight (none can be)."""
+    plant = ports[0]
+    every = max(1, n_steps // 200)
+    work = [(p, getattr(p.bus, "poll", None), getattr(p.bus, "take_sent", None), p is plant,
+             pending_counter(p.bus)) for p in ports]
+    mon_pending = pending_counter(monitor.bus) if monitor is not None else None
+    for k in range(n_steps):
+        t = k * dt_s
+        for port, poll, take, is_plant, pending in work:
+            if poll is not None:  # delayed / reordered frames due
+                poll(t)
+                if take is not None:
+                    take()  # nothing to account for; keep the wrapper's record short
+            if pending is None or pending():
+                port.drain()
+            out = port.node.step(k)
+            if out:
+                port.send(out, t)
+            if is_plant:
+                port.send([SimSync(k)], t)
+            port.sent_ids.clear()
+        if monitor is not None and (mon_pending is None or mon_pending()):
+            monitor.drain()
+        if progress is not None and k % every == 0:
+            progress(k, n_steps, sum(p.stats.sent for p in ports))
+    for port, _, take, _, _ in work:  # frames still held by a fault wrapper go out at the end
+        release = getattr(port.bus, "release_all", None)
+        if release is not None:
+            release()
+            if take is not None:
+                take()
+    for port in [*ports, *([monitor] if monitor is not None else [])]:
+        port.drain()  # what was sent in the last step reaches its receivers too
+
+
+def pending_counter(bus: object) -> Callable[[], int] | None:
+    """``bus``'s count of queued frames (dphil.canbus.inproc), so that a port with nothing
+    waiting is not polled; None for a bus that cannot tell (a fault wrapper, python-can's)."""
+    count = getattr(bus, "count_pending", None)
+    return count if callable(count) else None
 
 
 def _poll_faults(port: BusPort, t: float) -> None:

@@ -3,6 +3,7 @@ the bus itself, on sim time in lockstep."""
 
 from __future__ import annotations
 
+import copy
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -22,6 +23,11 @@ class Monitor(can.Listener):
     SimSync frames, so that the log and the load figures are on the simulated time axis
     whatever the wall-clock speed: a frame sent in step k gets t_k.  The plant sends its
     step-k frames just before SimSync(k); they are held until that sync arrives.
+
+    Received frames are never changed (the in-process bus hands every receiver the same
+    read-only frame): a frame whose timestamp is not already its sim time is logged as a
+    restamped copy.  dphil stamps lockstep frames with sim time when it sends them, so that
+    copy is the exception (frames released by a delay fault, the plant's last frames).
     """
 
     def __init__(self, log_path: Path | None, channel: str, bitrate: int, stuffing: str,
@@ -46,14 +52,13 @@ class Monitor(can.Listener):
         if arb == self._sync_id and len(msg.data) >= 4 and not msg.is_error_frame:
             self._step = int.from_bytes(bytes(msg.data[:4]), "little")
             held, self._held = self._held, []
+            t = self._step * self.dt
             for m in (*held, msg):
-                m.timestamp = self._step * self.dt
-                self._emit(m)
+                self._emit(_stamped(m, t))
         elif arb in self._plant_ids:
             self._held.append(msg)
         else:
-            msg.timestamp = self._step * self.dt
-            self._emit(msg)
+            self._emit(_stamped(msg, self._step * self.dt))
 
     def _emit(self, msg: can.Message) -> None:
         self.frames += 1
@@ -66,12 +71,20 @@ class Monitor(can.Listener):
 
     def stop(self) -> None:
         for m in self._held:  # plant frames after the last sync: the step after it
-            if self.dt is not None:
-                m.timestamp = (self._step + 1) * self.dt
-            self._emit(m)
+            self._emit(m if self.dt is None else _stamped(m, (self._step + 1) * self.dt))
         self._held = []
         if self.writer is not None:
             self.writer.stop()
+
+
+def _stamped(msg: can.Message, t: float) -> can.Message:
+    """``msg`` if it already carries timestamp ``t``, else a copy that does (the received
+    frame itself is left alone: other receivers may hold the same object)."""
+    if msg.timestamp == t:
+        return msg
+    out = copy.copy(msg)  # can.Message.__copy__: a new, mutable frame with its own payload
+    out.timestamp = t
+    return out
 
 
 class _MonitorPort(BusPort):

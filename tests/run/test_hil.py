@@ -1,5 +1,6 @@
-"""HIL on python-can's virtual bus (all nodes in this process): equivalence with the in-process
-simulation, real-time lateness, per-channel bus load on the bus itself."""
+"""HIL with all nodes in this process, on dphil's in-process bus (the default) and on
+python-can's virtual bus: equivalence with the in-process simulation, real-time lateness,
+per-channel bus load on the bus itself."""
 
 import json
 
@@ -18,10 +19,16 @@ def short():
     return load_scenario("paper", ["run.duration_s=20.0"])
 
 
-@pytest.fixture(scope="module")
-def lockstep(short, tmp_path_factory):
-    out = tmp_path_factory.mktemp("hil")
-    return run_hil(short, HilOptions(), out), out
+@pytest.fixture(scope="module", params=["inproc", "virtual"])
+def lockstep(request, short, tmp_path_factory):
+    out = tmp_path_factory.mktemp(f"hil-{request.param}")
+    hil = run_hil(short, HilOptions(interface=request.param), out)
+    assert hil.bus.interface == request.param
+    return hil, out
+
+
+def test_inproc_is_the_default():
+    assert HilOptions().interface == "inproc"
 
 
 def test_lockstep_equals_simulation_frame_for_frame(short, lockstep, tmp_path):
@@ -57,15 +64,21 @@ def test_bus_load_measured_on_the_bus(lockstep):
         assert set(totals) <= {"OK"}, totals
 
 
-def test_realtime_reports_lateness(tmp_path):
+@pytest.mark.parametrize("interface", ["inproc", "virtual"])
+def test_realtime_reports_lateness(tmp_path, interface):
     sc = load_scenario("paper", ["run.duration_s=1.0"])
-    hil = run_hil(sc, HilOptions(mode="realtime"), tmp_path)
+    hil = run_hil(sc, HilOptions(interface=interface, mode="realtime"), tmp_path)
     assert hil.run.wall_s > 0.9  # it ran on the wall clock (1 s), not as fast as possible
     for role, node in hil.nodes.items():
         lat = node["lateness"]
         assert lat["steps"] == 100, role
         assert 0.0 <= lat["p50_ms"] <= lat["p99_ms"] <= lat["max_ms"]  # figures: bench/
-    assert hil.summary()["busload"]["total"]["frames"] > 100
+    s = hil.summary()
+    assert s["busload"]["total"]["frames"] > 100
+    rt = s["realtime"]  # how it was scheduled: one pacing thread, SCHED_FIFO if permitted
+    assert rt["pacing"] == "one pacing thread" and rt["nodes"] == 8
+    assert rt["policy"] in ("SCHED_FIFO", "SCHED_OTHER")
+    assert (rt["policy"] == "SCHED_FIFO") == (rt["sched_fifo"] == "used")
 
 
 def test_cli_hil_writes_outputs(tmp_path, capsys):

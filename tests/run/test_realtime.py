@@ -1,0 +1,148 @@
+"""Real time with every node in this process: one pacing loop steps all nodes at each instant
+(in lockstep order, from the calling thread), never early; how it was scheduled is reported.
+Structure only: the timing figures are bench/bench_hil.py's."""
+
+import json
+import os
+import threading
+import time
+import uuid
+
+import can
+import pytest
+
+from dphil.canbus.codec import Codec
+from dphil.canbus.inproc import InprocBus
+from dphil.canbus.port import BusPort
+from dphil.protocol.messages import Heartbeat, NmtState, NodeId
+from dphil.protocol.node import Node
+from dphil.run import realtime
+from dphil.run.hil import HilOptions, run_hil
+from dphil.run.monitor import Monitor
+from dphil.run.realtime import lateness_stats, pacing, run_paced
+from dphil.scenario import load_scenario
+
+
+class Recorder(Node):
+    """Records when, from which thread and in which order it stepped; sends a heartbeat."""
+
+    def __init__(self, name, node_id, log):
+        super().__init__()
+        self.name, self.node_id, self.log, self.got = name, node_id, log, []
+
+    def handle(self, msg):
+        self.got.append(msg)
+
+    def step(self, k):
+        self.log.append((k, self.name, threading.get_ident(), time.monotonic(),
+                         threading.active_count()))
+        return [Heartbeat(self.node_id, NmtState.OPERATIONAL)]
+
+
+def test_one_thread_steps_every_node_in_order_never_early():
+    chan = f"rt-{uuid.uuid4().hex[:8]}"
+    log = []
+    ids = (NodeId.PLANT, NodeId.CONTROLLER, NodeId.ECU1)
+    ports = [BusPort(Recorder(f"n{i}", int(ids[i]), log), InprocBus(chan), Codec.from_dbc())
+             for i in range(3)]
+    n, dt = 20, 0.005
+    threads_before = threading.active_count()
+    t0 = time.monotonic() + 0.02
+    try:
+        run_paced(ports, n, dt, t0)
+    finally:
+        for p in ports:
+            p.bus.shutdown()
+    assert [(k, name) for k, name, *_ in log] == [
+        (k, f"n{i}") for k in range(n) for i in range(3)]  # every instant, in port order
+    assert {ident for _, _, ident, _, _ in log} == {threading.get_ident()}  # this thread
+    assert {count for *_, count in log} == {threads_before}  # and no other was started
+    for k, _, _, at, _ in log:
+        assert at >= t0 + k * dt  # never before its instant (absolute deadlines)
+    for p in ports:
+        assert len(p.stats.lateness_s) == n and min(p.stats.lateness_s) >= 0.0
+        stats = lateness_stats(p.stats.lateness_s)
+        assert stats["steps"] == n and stats["p50_ms"] <= stats["p99_ms"] <= stats["max_ms"]
+    # step k of n0 is received by n1 and n2 before they step k (and by n0 never: own frame)
+    assert [len(p.node.got) for p in ports] == [2 * n, 2 * n, 2 * n]
+
+
+def test_stop_ends_the_loop():
+    chan = f"rt-{uuid.uuid4().hex[:8]}"
+    log = []
+    port = BusPort(Recorder("n0", int(NodeId.PLANT), log), InprocBus(chan), Codec.from_dbc())
+    stop = threading.Event()
+    stop.set()
+    try:
+        run_paced([port], 1000, 0.01, time.monotonic(), stop=stop)
+    finally:
+        port.bus.shutdown()
+    assert log == []
+
+
+def test_pacing_reports_and_restores_the_scheduling(monkeypatch):
+    before = os.sched_getscheduler(0) if hasattr(os, "sched_getscheduler") else None
+    with pacing(8, fifo=False) as how:
+        assert how.policy == "SCHED_OTHER" and how.fifo == "not requested"
+    assert how.threads == 1 and "one pacing thread for 8 nodes" in how.describe()
+    with pacing(8, fifo=True) as how:  # SCHED_FIFO where the OS permits it (here: maybe)
+        assert how.policy in ("SCHED_FIFO", "SCHED_OTHER")
+        assert (how.policy == "SCHED_FIFO") == (how.fifo == "used")
+    if before is not None:
+        assert os.sched_getscheduler(0) == before  # put back after the loop
+
+    def refuse(*args):
+        raise PermissionError(1, "Operation not permitted")
+
+    if hasattr(os, "sched_setscheduler"):
+        monkeypatch.setattr(realtime.os, "sched_setscheduler", refuse)
+        with pacing(8) as how:
+            pass
+        assert how.policy == "SCHED_OTHER"
+        assert how.fifo == "not permitted: Operation not permitted"
+        assert json.dumps(how.to_dict())
+
+
+def test_realtime_in_one_process_gives_the_lockstep_run(tmp_path):
+    """The pacing loop steps the nodes in lockstep order, so on the in-process bus (which
+    delivers within send) a real-time run makes the same decisions as a lockstep run; only
+    the timestamps differ.  Whatever the machine's load: a late step is late, not skipped."""
+    sc = load_scenario("paper", ["run.duration_s=2.0"])
+    lock = run_hil(sc, HilOptions())
+    rt = run_hil(sc, HilOptions(mode="realtime", sched_fifo=False), tmp_path)
+    assert len(lock.run.tx) > 0 and rt.run.tx == lock.run.tx
+    assert json.dumps(rt.run.summary()["metrics"]) == json.dumps(lock.run.summary()["metrics"])
+    assert rt.summary()["realtime"]["sched_fifo"] == "not requested"
+    assert "realtime" not in lock.summary()
+    assert (tmp_path / "bus.log").stat().st_size > 0
+
+
+def test_monitor_never_changes_a_received_frame(tmp_path):
+    chan = f"mon-{uuid.uuid4().hex[:8]}"
+    tx, rx = InprocBus(chan), InprocBus(chan)
+    mon = Monitor(tmp_path / "bus.log", chan, 250_000, "exact", dt_s=0.01)
+    try:
+        tx.send(can.Message(arbitration_id=0x101, is_extended_id=False, data=bytes(8),
+                            timestamp=123.0))  # not its sim time: logged as a stamped copy
+        frame = rx.recv(0)
+        mon.on_message_received(frame)  # an InprocFrame raises on any write
+        assert frame.timestamp == 123.0
+    finally:
+        mon.stop()
+        tx.shutdown()
+        rx.shutdown()
+    assert mon.frames == 1 and mon.meter.listener_errors == 0
+    assert (tmp_path / "bus.log").read_text().startswith("(0.000000)")
+
+
+@pytest.mark.parametrize("interface", ["inproc", "virtual"])
+def test_error_frames_go_on_the_wire(tmp_path, interface):
+    sc = load_scenario("paper", ["run.duration_s=3.0", 'faults.specs=["errorframe:pos:0.05"]'])
+    res = run_hil(sc, HilOptions(interface=interface), tmp_path)
+    assert res.injected["plant"]["error_frames_on"] == "tx"
+    s = res.summary()
+    assert s["faults"]["injected_totals"]["error_frames"] > 0
+    assert s["faults"]["unbalanced"] == []
+    seen = {role: n["port"]["error_frames"] for role, n in s["nodes"].items() if role != "plant"}
+    assert set(seen.values()) == {s["faults"]["injected_totals"]["error_frames"]}, seen
+    assert s["nodes"]["plant"]["port"]["error_frames"] == 0  # not its own (no loopback)
