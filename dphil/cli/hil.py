@@ -103,6 +103,7 @@ def run(args: argparse.Namespace) -> int:
     from dphil.cli.progress import progress_bar
     from dphil.errors import DphilError, SafetyError, UsageError
     from dphil.run.hil import run_hil
+    from dphil.run.signals import StopSignals
 
     sc = scenario_or_report(args, "hil")
     if sc is None:
@@ -119,6 +120,8 @@ def run(args: argparse.Namespace) -> int:
               f"{args.interface}{' ' + args.channel if args.channel else ''}"
               f"{', one process per node' if args.processes else ''}", file=sys.stderr)
     update, close = progress_bar(sc.run.dt_s, enabled=not quiet, desc="hil")
+    signals = StopSignals()  # SIGTERM stops the run like Ctrl-C; later signals are counted
+    signals.install()
     try:
         res = run_hil(sc, opts, out, update)
     except (SafetyError, UsageError) as exc:
@@ -127,16 +130,25 @@ def run(args: argparse.Namespace) -> int:
     except (DphilError, can.CanError, OSError) as exc:  # a node died, timed out, a bus failed
         print(f"dphil hil: {exc}", file=sys.stderr)
         return 1
-    except KeyboardInterrupt:
+    except KeyboardInterrupt:  # --processes: the nodes are stopped, their results are gone
         print("dphil hil: interrupted; nodes stopped, nothing written", file=sys.stderr)
-        return 130
+        return signals.exit_code()
     finally:
         close()
-    summary = _write(res, out, args)
-    if args.json:
-        print(dumps(summary))
-    elif not args.quiet:
-        _print(res, summary, sc, out, args.mode)
+    try:
+        signals.stopping()  # writing the outputs is not cut short by a second signal
+        summary = _write(res, out, args)
+        if args.json:
+            print(dumps(summary))
+        elif not args.quiet:
+            _print(res, summary, sc, out, args.mode)
+    finally:
+        signals.restore()
+    if res.interrupted:
+        print(f"dphil hil: interrupted after {res.run.n_steps} of {sc.run.n_steps} steps; "
+              f"what was run is written to {out}/ (summary.json \"interrupted\": true)",
+              file=sys.stderr)
+        return signals.exit_code()
     return 0
 
 

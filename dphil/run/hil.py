@@ -17,6 +17,7 @@ __all__ = ["HilOptions", "HilResult", "Mode", "fault_summary", "frames_from_log"
            "run_hil"]
 
 import time
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -95,16 +96,20 @@ def run_hil(sc: Scenario, opts: HilOptions, out: Path | None = None,
         for p in ports:
             p.node.start(n)
         t0 = time.perf_counter()
-        scheduling = None
-        if opts.mode == "lockstep":
-            run_inprocess(ports, n, dt, _MonitorPort(mon_bus, monitor), progress,
-                          opts.timeout_s)
-        else:
-            with pacing(len(ports), opts.sched_fifo) as how:
-                t_start[0] = time.monotonic() + 0.2
-                run_paced(ports, n, dt, t_start[0], _MonitorPort(mon_bus, monitor), progress,
-                          settle_s=0.05 if opts.interface == "socketcan" else 0.0)
-            scheduling = how.to_dict()
+        scheduling: dict[str, Any] | None = None
+        interrupted = False
+        try:
+            if opts.mode == "lockstep":
+                run_inprocess(ports, n, dt, _MonitorPort(mon_bus, monitor), progress,
+                              opts.timeout_s)
+            else:
+                with pacing(len(ports), opts.sched_fifo) as how:
+                    t_start[0] = time.monotonic() + 0.2
+                    run_paced(ports, n, dt, t_start[0], _MonitorPort(mon_bus, monitor),
+                              progress, settle_s=0.05 if opts.interface == "socketcan" else 0.0)
+                scheduling = how.to_dict()
+        except KeyboardInterrupt:  # Ctrl-C or SIGTERM: keep what was run, say so
+            interrupted = True
         wall = time.perf_counter() - t0
     finally:
         for p in ports:
@@ -119,10 +124,23 @@ def run_hil(sc: Scenario, opts: HilOptions, out: Path | None = None,
                     collect_traces(loop), loop.controller.tx,
                     {p.node.name: p.stats.sent for p in ports}, opts.period_s,
                     collect_events([p.node for p in ports]))
+    if interrupted:
+        res = _steps_done(res)
     nodes = {p.node.name: _node_report(p, opts.mode) for p in ports}
     faults = {p.node.name: p.bus.report() for p in ports if isinstance(p.bus, FaultyBus)}
     return HilResult(res, monitor.meter.report().data, info, nodes, monitor.meter, faults,
-                     scheduling)
+                     scheduling, interrupted)
+
+
+def _steps_done(res: RunResult) -> RunResult:
+    """An interrupted run cut to the steps the plant completed (its trace rows that are set)."""
+    import numpy as np
+
+    eta = res.traces.get("plant.eta")
+    done = int(np.isfinite(np.asarray(eta)[:, 0]).sum()) if eta is not None else 0
+    return replace(res, n_steps=done, traces={k: v[:done] for k, v in res.traces.items()},
+                   tx=[t for t in res.tx if t[0] < done],
+                   events=[e for e in res.events if e[0] < done])
 
 
 def _error_frames(interface: str) -> str:

@@ -61,10 +61,14 @@ class HilResult:
     injected: dict[str, Any] = field(default_factory=dict)  # per role: what the faults did
     #: real time in one process: how the pacing loop was scheduled (realtime.Pacing.to_dict)
     realtime: dict[str, Any] | None = None
+    #: stopped by Ctrl-C or SIGTERM: the results cover the steps done (``run.n_steps``)
+    interrupted: bool = False
 
     def summary(self) -> dict[str, Any]:
         """The simulate schema plus the bus-load totals and per-node statistics."""
         s = self.run.summary()
+        if self.interrupted:
+            s["interrupted"] = True
         b = self.busload
         s["bus"] = {"interface": self.bus.interface, "channel": self.bus.channel,
                     "source": self.bus.source}

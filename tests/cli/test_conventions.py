@@ -62,3 +62,23 @@ def test_ctrl_c_exits_130_without_traceback(tmp_path):
     _, err = proc.communicate(timeout=30)
     assert proc.returncode == 130, err
     assert "Traceback" not in err and "interrupted" in err
+
+
+@pytest.mark.parametrize("sig,rc", [("SIGINT", 130), ("SIGTERM", 143)])
+def test_hil_stopped_by_a_signal_writes_what_it_ran(tmp_path, sig, rc):
+    import json
+    import signal
+    import time
+
+    proc = subprocess.Popen([sys.executable, "-m", "dphil", "hil", "--duration", "300",
+                             "--no-plots", "--quiet", "--out", str(tmp_path)],
+                            stderr=subprocess.PIPE, text=True)
+    time.sleep(4.0)  # imports done, the loop running
+    proc.send_signal(getattr(signal, sig))
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == rc, err
+    assert "Traceback" not in err and "interrupted after" in err
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["interrupted"] is True
+    assert 0 < summary["duration_s"] < 300.0
+    assert (tmp_path / "bus.log").stat().st_size > 0 and (tmp_path / "busload.json").exists()
