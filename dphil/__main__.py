@@ -2,6 +2,6 @@
 
 import sys
 
-from dphil.cli.main import main
+from dphil.cli.main import console_main
 
-sys.exit(main())
+sys.exit(console_main())

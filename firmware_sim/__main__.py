@@ -16,4 +16,8 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from dphil.cli.main import ignore_stop_signals
+
+    rc = main()
+    ignore_stop_signals()
+    sys.exit(rc)

@@ -20,7 +20,8 @@ def measure_live(bus: can.BusABC, meter: BusLoadMeter, duration_s: float | None 
                  tick_s: float = 1.0, stop: threading.Event | None = None) -> float:
     """Feed ``meter`` from ``bus`` until ``duration_s`` has passed or ``stop`` is set (neither:
     until Ctrl-C), calling ``on_tick(elapsed_s)`` about every ``tick_s``; returns the seconds
-    measured.  A KeyboardInterrupt ends the measurement normally: what was measured is kept."""
+    measured.  A KeyboardInterrupt stops the measurement (the meter keeps what it measured) and
+    is raised on."""
     listeners: list[can.Listener] = [meter]
     writer = can.Logger(str(log_path)) if log_path is not None else None
     if writer is not None:
@@ -35,8 +36,6 @@ def measure_live(bus: can.BusABC, meter: BusLoadMeter, duration_s: float | None 
             stop.wait(max(0.0, left))
             if on_tick is not None:
                 on_tick(time.monotonic() - t0)
-    except KeyboardInterrupt:
-        pass
     finally:
         notifier.stop()
         if writer is not None:

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import time
 
 from dphil.busload.live import measure_live
 from dphil.busload.meter import DEFAULT_WINDOWS, BusLoadMeter, Names
@@ -44,8 +45,12 @@ def run_live(args: argparse.Namespace) -> int:
                              f"\n{elapsed_s:.0f} s\n")
             sys.stdout.flush()
 
+    t0 = time.monotonic()
+    interrupted = False
     try:
         measured = measure_live(bus, meter, args.duration, args.record, refresh)
+    except KeyboardInterrupt:  # Ctrl-C: what was measured is reported and written, exit 130
+        measured, interrupted = time.monotonic() - t0, True
     finally:
         bus.shutdown()
     report = meter.report()
@@ -61,4 +66,4 @@ def run_live(args: argparse.Namespace) -> int:
     except (OSError, ValueError) as exc:
         print(f"dphil busload: error: cannot write report: {exc}", file=sys.stderr)
         return 2
-    return 0
+    return 130 if interrupted else 0

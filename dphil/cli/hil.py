@@ -20,6 +20,28 @@ from dphil.config import ConfigError
 from dphil.jsonio import dumps
 
 
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value <= 0:
+        raise argparse.ArgumentTypeError(f"must be a whole number > 0, got {text!r}")
+    return value
+
+
+def _positive_seconds(text: str) -> float:
+    import math
+
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"must be a finite number of seconds > 0, got {text!r}")
+    return value
+
+
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``hil`` subcommand."""
     p = sub.add_parser(
@@ -42,7 +64,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("-c", "--channel", default=None,
                    help="bus channel (default: a private virtual channel, or vcan0); only "
                         "virtual and vcan* buses: every node here is simulated")
-    p.add_argument("-b", "--bitrate", type=int, default=250_000,
+    p.add_argument("-b", "--bitrate", type=_positive_int, default=250_000,
                    help="nominal bitrate for bus-load figures, bit/s (default 250000)")
     p.add_argument("--stuffing", default="exact", choices=["exact", "worst", "none"],
                    help="bit-stuffing model of the bus-load figures (default exact)")
@@ -59,7 +81,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="transmission policy of the controller (default self)")
     p.add_argument("--period", type=float, default=None, metavar="S",
                    help="period for periodic policies (default dt)")
-    p.add_argument("--timeout", type=float, default=30.0, metavar="S",
+    p.add_argument("--timeout", type=_positive_seconds, default=30.0, metavar="S",
                    help="lockstep: how long a node waits for its next frame (default 30 s)")
     p.add_argument("--fault", action="append", default=[], type=fault_argtype,
                    metavar="KIND:TARGET:ARG",

@@ -66,5 +66,24 @@ def main(argv: list[str] | None = None) -> int:
         return 130
 
 
+def console_main() -> int:
+    """The ``dphil`` command (and ``python -m dphil``): :func:`main`, then the process ends
+    without reacting to late signals (a burst of Ctrl-C must not turn a clean exit into a
+    traceback during interpreter shutdown)."""
+    rc = main()
+    ignore_stop_signals()
+    return rc
+
+
+def ignore_stop_signals() -> None:
+    """From here on the process is ending: SIGINT, SIGTERM, SIGHUP and SIGQUIT are ignored."""
+    import signal
+
+    from dphil.run.signals import STOP_SIGNALS
+
+    for sig in STOP_SIGNALS:
+        signal.signal(sig, signal.SIG_IGN)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(console_main())

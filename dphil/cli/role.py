@@ -83,6 +83,26 @@ def _limits(role: str, args: argparse.Namespace) -> Any:
     return SafetyLimits(getattr(args, "max_pitch", 1.0), getattr(args, "max_pitch_rate", 0.0))
 
 
+def _check_flags(args: argparse.Namespace) -> None:
+    """Timing flags finite and sane, output files writable: checked before any bus is opened
+    (a ValueError names the flag)."""
+    import math
+
+    def positive(flag: str, value: float | None) -> None:
+        if value is not None and not (math.isfinite(value) and value > 0.0):
+            raise ValueError(f"{flag} {value!r}: must be a finite number of seconds > 0")
+
+    positive("--timeout", args.timeout)
+    positive("--alive-timeout", getattr(args, "alive_timeout", None))
+    if args.start_at is not None and not (math.isfinite(args.start_at)
+                                          and abs(args.start_at - time.time()) <= 86400.0):
+        raise ValueError(f"--start-at {args.start_at!r}: must be a Unix time within a day of "
+                         f"now ({time.time():.0f})")
+    for flag, path in (("--report-out", args.report_out), ("--trace-out", args.trace_out)):
+        if path is not None and not Path(path).resolve().parent.is_dir():
+            raise ValueError(f"{flag} {path}: its directory does not exist")
+
+
 def _open_role_bus(role: str, args: argparse.Namespace, codec: FrameCodec,
                    accept: set[int]) -> Any:
     """The bus of the role (kernel filters for its IDs where the interface has them)."""
@@ -129,9 +149,11 @@ def run_role(role: str, args: argparse.Namespace, arm_needed: bool = False) -> i
         trigger = policy_name(getattr(args, "trigger", "self"))
         node = make_node(role, sc, trigger, getattr(args, "period", None))
         limits = _limits(role, args) if role == "controller" else None
+        _check_flags(args)
     except (ConfigError, ValueError, FileNotFoundError) as exc:
         return _usage(role, str(exc))
-    if args.mode == "lockstep" and reaches_hardware(args.interface or "", args.channel):
+    if args.mode == "lockstep" and args.interface is not None and \
+            reaches_hardware(args.interface, args.channel):
         return _usage(role, f"lockstep (SimSync/SimAck traffic) is for all-simulated runs "
                             f"only, never on {args.interface} {args.channel}, a bus that can "
                             "reach hardware; use --mode realtime")
@@ -147,6 +169,11 @@ def run_role(role: str, args: argparse.Namespace, arm_needed: bool = False) -> i
     if hw and args.mode == "lockstep":  # the configuration named a hardware bus
         bus.shutdown()
         return _usage(role, f"lockstep is refused on {info.describe()} (reaches hardware)")
+    if hw and sc.faults.active:  # injected faults could swallow the zero-pitch commands
+        bus.shutdown()
+        return _usage(role, f"fault injection ([faults] of the scenario) is refused on "
+                            f"{info.describe()}, a bus that reaches hardware: a real bus has "
+                            "real faults, and injected ones could eat the zero-pitch commands")
     bus, armed = _arm(role, args, bus, info, hw, say)
     if sc.faults.active:  # the scenario's faults act on what this node sends (and a cut)
         from dphil.canbus.faults import wrap_bus
@@ -227,8 +254,10 @@ def _run_and_stop(role: str, args: argparse.Namespace, sc: Any, node: Any, port:
     _write_outputs(role, args, node, port, bus, info, gate, signals.received)
     signals.restore()
     if rc == EXIT_OK:
-        say(f"done: {port.stats.sent} frames sent, "
-            f"{port.codec.stats.rejected()} received frames rejected")
+        held = sum(getattr(layer, "held_back", 0) for layer in (bus, getattr(bus, "inner", None)))
+        sent = f"{port.stats.sent - held} frames sent" + (
+            f", {held} held back (listen-only)" if held else "")
+        say(f"done: {sent}, {port.codec.stats.rejected()} received frames rejected")
     return rc
 
 

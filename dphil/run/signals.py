@@ -1,6 +1,6 @@
-"""SIGINT and SIGTERM for a role process: the first one stops the run, every later one is
-counted and ignored, so that the stop sequence (zero pitch three times, bus shut down, report
-written) always completes, however many signals arrive and however fast."""
+"""SIGINT, SIGTERM, SIGHUP and SIGQUIT for a role process: the first one stops the run, every
+later one is counted and ignored, so that the stop sequence (zero pitch three times, bus shut
+down, report written) always completes, however many signals arrive and however fast."""
 
 from __future__ import annotations
 
@@ -8,6 +8,9 @@ import signal
 import threading
 from types import FrameType
 from typing import Any
+
+#: what stops a role: Ctrl-C, kill, a closed terminal or ssh session, Ctrl-\\
+STOP_SIGNALS: tuple[int, ...] = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP, signal.SIGQUIT)
 
 
 class StopSignals:
@@ -24,7 +27,7 @@ class StopSignals:
         """Install the handlers (main thread only; returns False elsewhere)."""
         if threading.current_thread() is not threading.main_thread():
             return False
-        for sig in (signal.SIGINT, signal.SIGTERM):
+        for sig in STOP_SIGNALS:
             self._old[sig] = signal.signal(sig, self._on_signal)
         return True
 
@@ -40,7 +43,8 @@ class StopSignals:
         self._stopping = True
 
     def exit_code(self) -> int:
-        """The shell's code for a run stopped by a signal: 130 for SIGINT, 143 for SIGTERM."""
+        """The shell's code for a run stopped by a signal: 128 + its number (130 for SIGINT,
+        143 for SIGTERM, 129 for SIGHUP)."""
         return 128 + int(self.first if self.first is not None else signal.SIGINT)
 
     def restore(self) -> None:

@@ -228,3 +228,27 @@ def test_alive_check_counts_only_operational_ecus(state, alive, monkeypatch, cap
     else:
         assert rc == 1 and commands == []
         assert "not alive" in capsys.readouterr().err
+
+
+def test_fault_injection_refused_on_hardware(monkeypatch, capsys):
+    rc, frames = frames_of_role(["controller", "--arm", "--no-alive-check", "--set",
+                                 'faults.specs=["drop:controller:1"]'], monkeypatch, "t-faults")
+    assert rc == 2 and frames == []
+    assert "fault injection" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("flag,value", [("--timeout", "nan"), ("--timeout", "-1"),
+                                        ("--start-at", "nan"), ("--start-at", "1e20"),
+                                        ("--alive-timeout", "inf")])
+def test_bad_timing_flags_refused_before_the_bus_opens(flag, value, monkeypatch, capsys):
+    rc, frames = frames_of_role(["controller", "--arm", flag, value], monkeypatch, "t-timing")
+    assert rc == 2 and frames == []
+    err = capsys.readouterr().err
+    assert flag in err and "opened" not in err
+
+
+def test_unarmed_done_line_says_held_back(monkeypatch, capsys):
+    rc, frames = frames_of_role(["plant"], monkeypatch, "t-held")
+    assert rc == 0 and frames == []
+    err = capsys.readouterr().err
+    assert "done: 0 frames sent" in err and "held back (listen-only)" in err

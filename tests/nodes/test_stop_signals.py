@@ -54,6 +54,7 @@ def last_pitch(path: Path) -> dict[str, float]:
     (signal.SIGINT, signal.SIGINT, 0.001, 130),   # a double Ctrl-C 1 ms apart
     (signal.SIGINT, signal.SIGTERM, 0.02, 130),   # Ctrl-C, then a kill during the zero sends
     (signal.SIGTERM, None, 0.0, 143),
+    (signal.SIGHUP, signal.SIGINT, 0.005, 129),   # the ssh session drops, then a Ctrl-C
 ])
 def test_signals_always_leave_pitch_at_zero(first, second, delay_s, rc, tmp_path):
     proc = start_controller(tmp_path)
