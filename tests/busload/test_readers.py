@@ -148,8 +148,8 @@ def test_asc_huge_bad_line_is_cut(tmp_path: Path) -> None:
 # --- busload.json keeps its schema ---------------------------------------------------------------
 
 TOP = [
-    "bitrate", "data_bitrate", "stuffing", "stuffing_model", "fd_model", "windows_s", "sources", "start_s",
-    "duration_s", "total", "operational", "sim_only", "error_frames", "bad_lines",
+    "bitrate", "data_bitrate", "stuffing", "stuffing_model", "fd_model", "windows_s", "sources",
+    "start_s", "duration_s", "total", "operational", "sim_only", "error_frames", "bad_lines",
     "bad_line_examples", "listener_errors", "listener_error_examples", "ids", "channels",
     "timeline",
 ]  # fmt: skip
