@@ -31,6 +31,11 @@ def run_live(args: argparse.Namespace) -> int:
     except (OSError, ValueError) as exc:
         print(f"dphil busload: error: {exc}", file=sys.stderr)
         return 2
+    if info.channel in (None, "None", ""):
+        bus.shutdown()
+        print("dphil busload: error: no channel: give -c/--channel (or CAN_CHANNEL)",
+              file=sys.stderr)
+        return 2
     meter = BusLoadMeter(bitrate=args.bitrate, stuffing=args.stuffing,
                          windows=tuple(args.window or DEFAULT_WINDOWS), names=names,
                          data_bitrate=args.data_bitrate)
