@@ -54,7 +54,45 @@ def _open(opts: HilOptions, channel: str, filters: list[dict[str, Any]] | None
 
 def run_hil(sc: Scenario, opts: HilOptions, out: Path | None = None,
             progress: Any = None, seed: int | None = None) -> HilResult:
-    """Run scenario ``sc`` over a bus; writes ``out/bus.log`` when ``out`` is given."""
+    """Run scenario ``sc`` over a bus; writes ``out/bus.log`` when ``out`` is given.  Ctrl-C
+    (KeyboardInterrupt) during the run ends it early: the result covers the steps done."""
+    _refuse(opts)
+    if opts.processes:
+        from dphil.run.processes import run_processes
+
+        return run_processes(sc, opts, out, progress, seed)
+    channel = opts.resolved_channel()
+    n, dt = sc.run.n_steps, sc.run.dt_s
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+    mon_bus, info = _open(opts, channel, None)
+    monitor = Monitor(out / "bus.log" if out else None, channel, opts.bitrate, opts.stuffing,
+                      dt if opts.mode == "lockstep" else None)
+    ports: list[BusPort] = []
+    t_start = [0.0]
+    try:
+        clock = None if opts.mode == "lockstep" else (lambda: time.monotonic() - t_start[0])
+        ports = _node_ports(sc, opts, channel, seed, clock)
+        t0 = time.perf_counter()
+        scheduling, interrupted = _drive(ports, opts, n, dt, _MonitorPort(mon_bus, monitor),
+                                         progress, t_start)
+        wall = time.perf_counter() - t0
+    finally:
+        for p in ports:
+            p.bus.shutdown()
+        mon_bus.shutdown()
+        monitor.stop()
+    res = _run_result(sc, opts, ports, n, wall, seed)
+    if interrupted:
+        res = _steps_done(res)
+    nodes = {p.node.name: _node_report(p, opts.mode) for p in ports}
+    faults = {p.node.name: p.bus.report() for p in ports if isinstance(p.bus, FaultyBus)}
+    return HilResult(res, monitor.meter.report().data, info, nodes, monitor.meter, faults,
+                     scheduling, interrupted)
+
+
+def _refuse(opts: HilOptions) -> None:
+    """Every node of dphil hil is simulated: never on a bus that reaches hardware."""
     from dphil.nodes.safety import reaches_hardware
 
     if reaches_hardware(opts.interface, opts.resolved_channel()):
@@ -63,73 +101,58 @@ def run_hil(sc: Scenario, opts: HilOptions, out: Path | None = None,
             f"on {opts.interface} {opts.channel}, a bus that can reach real thrusters; use it on "
             f"virtual or vcan*, and attach single roles to real buses with `dphil controller "
             f"--arm`, `dphil ecu`, `dphil plant`")
-    if opts.processes:
-        if opts.interface == inproc.INTERFACE:
-            raise UsageError("one process per node needs --interface socketcan (the inproc "
-                             "bus works within one process only)")
-        from dphil.run.processes import run_processes
+    if opts.processes and opts.interface == inproc.INTERFACE:
+        raise UsageError("one process per node needs --interface socketcan (the inproc "
+                         "bus works within one process only)")
 
-        return run_processes(sc, opts, out, progress, seed)
-    channel = opts.resolved_channel()
-    n = sc.run.n_steps
-    dt = sc.run.dt_s
-    if out is not None:
-        out.mkdir(parents=True, exist_ok=True)
-    mon_bus, info = _open(opts, channel, None)
-    monitor = Monitor(out / "bus.log" if out else None, channel, opts.bitrate, opts.stuffing,
-                      dt if opts.mode == "lockstep" else None)
+
+def _node_ports(sc: Scenario, opts: HilOptions, channel: str, seed: int | None,
+                clock: Any) -> list[BusPort]:
+    """Every role's node on its own bus (with the scenario's faults), started."""
+    run_seed = sc.run.seed if seed is None else seed
     ports: list[BusPort] = []
+    for role in ROLES:
+        codec = Codec.from_dbc()
+        node = make_node(role, sc, opts.trigger, opts.period_s, seed)
+        accept = accepted_ids(role, codec)
+        bus, _ = _open(opts, channel, id_filters(accept))
+        if sc.faults.active:  # the monitor's socket stays clean: it sees the wire
+            bus = wrap_bus(bus, role, sc.faults.specs, sc.faults.seed_for(run_seed),
+                           clock, codec=codec, track_sent=opts.mode == "lockstep",
+                           error_frames=_error_frames(opts.interface))
+        ports.append(BusPort(node, bus, codec, accept))
+    for p in ports:
+        p.node.start(sc.run.n_steps)
+    return ports
+
+
+def _drive(ports: list[BusPort], opts: HilOptions, n: int, dt: float, monitor: BusPort,
+           progress: Any, t_start: list[float]) -> tuple[dict[str, Any] | None, bool]:
+    """Lockstep or real time; returns how real time was scheduled and whether Ctrl-C (or
+    SIGTERM, as the CLI maps it) ended the run early."""
     try:
-        run_seed = sc.run.seed if seed is None else seed
-        t_start = [0.0]
-        clock = None if opts.mode == "lockstep" else (lambda: time.monotonic() - t_start[0])
-        for role in ROLES:
-            codec = Codec.from_dbc()
-            node = make_node(role, sc, opts.trigger, opts.period_s, seed)
-            accept = accepted_ids(role, codec)
-            bus, _ = _open(opts, channel, id_filters(accept))
-            if sc.faults.active:  # the monitor's socket stays clean: it sees the wire
-                bus = wrap_bus(bus, role, sc.faults.specs, sc.faults.seed_for(run_seed),
-                               clock, codec=codec, track_sent=opts.mode == "lockstep",
-                               error_frames=_error_frames(opts.interface))
-            ports.append(BusPort(node, bus, codec, accept))
-        for p in ports:
-            p.node.start(n)
-        t0 = time.perf_counter()
-        scheduling: dict[str, Any] | None = None
-        interrupted = False
-        try:
-            if opts.mode == "lockstep":
-                run_inprocess(ports, n, dt, _MonitorPort(mon_bus, monitor), progress,
-                              opts.timeout_s)
-            else:
-                with pacing(len(ports), opts.sched_fifo) as how:
-                    t_start[0] = time.monotonic() + 0.2
-                    run_paced(ports, n, dt, t_start[0], _MonitorPort(mon_bus, monitor),
-                              progress, settle_s=0.05 if opts.interface == "socketcan" else 0.0)
-                scheduling = how.to_dict()
-        except KeyboardInterrupt:  # Ctrl-C or SIGTERM: keep what was run, say so
-            interrupted = True
-        wall = time.perf_counter() - t0
-    finally:
-        for p in ports:
-            p.bus.shutdown()
-        mon_bus.shutdown()
-        monitor.stop()
+        if opts.mode == "lockstep":
+            run_inprocess(ports, n, dt, monitor, progress, opts.timeout_s)
+            return None, False
+        with pacing(len(ports), opts.sched_fifo) as how:
+            t_start[0] = time.monotonic() + 0.2
+            run_paced(ports, n, dt, t_start[0], monitor, progress,
+                      settle_s=0.05 if opts.interface == "socketcan" else 0.0)
+        return how.to_dict(), False
+    except KeyboardInterrupt:  # keep what was run, say so
+        return None, True
+
+
+def _run_result(sc: Scenario, opts: HilOptions, ports: list[BusPort], n: int, wall: float,
+                seed: int | None) -> RunResult:
     plant, controller = ports[0].node, ports[1].node
     assert isinstance(plant, PlantNode) and isinstance(controller, ControllerNode)
     loop = Loop(plant, controller, [p.node for p in ports[2:] if isinstance(p.node, ThrusterEcu)])
     loop.plant.finish(n)
-    res = RunResult(sc, opts.trigger, sc.run.seed if seed is None else seed, n, wall,
-                    collect_traces(loop), loop.controller.tx,
-                    {p.node.name: p.stats.sent for p in ports}, opts.period_s,
-                    collect_events([p.node for p in ports]))
-    if interrupted:
-        res = _steps_done(res)
-    nodes = {p.node.name: _node_report(p, opts.mode) for p in ports}
-    faults = {p.node.name: p.bus.report() for p in ports if isinstance(p.bus, FaultyBus)}
-    return HilResult(res, monitor.meter.report().data, info, nodes, monitor.meter, faults,
-                     scheduling, interrupted)
+    return RunResult(sc, opts.trigger, sc.run.seed if seed is None else seed, n, wall,
+                     collect_traces(loop), loop.controller.tx,
+                     {p.node.name: p.stats.sent for p in ports}, opts.period_s,
+                     collect_events([p.node for p in ports]))
 
 
 def _steps_done(res: RunResult) -> RunResult:
