@@ -185,6 +185,15 @@ class BusPort:
                 self.node.handle(msg)
         return res
 
+    def release_held(self) -> bool:
+        """Send what a fault wrapper still holds (delayed, reordered frames) at the end of a
+        run; False if the bus holds nothing back."""
+        release = getattr(self.bus, "release_all", None)
+        if release is None:
+            return False
+        release()
+        return True
+
     def drain(self) -> int:
         """Dispatch every frame already waiting; returns how many."""
         n = 0

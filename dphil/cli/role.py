@@ -245,9 +245,7 @@ def _run_and_stop(role: str, args: argparse.Namespace, sc: Any, node: Any, port:
         signals.stopping()  # first: no later signal can cut the stop sequence short
         if commanding and started and gate is not None:
             _zero_pitch(port, gate, args, n * dt, say)
-        release = getattr(bus, "release_all", None)
-        if release is not None:
-            release()
+        port.release_held()
         bus.shutdown()
     if rc > 128:
         say("interrupted" + (f" ({signals.received} signals)" if signals.received > 1 else ""))

@@ -86,9 +86,7 @@ def run_inprocess(ports: Sequence[BusPort], n_steps: int, dt_s: float,
         if progress is not None and k % every == 0:
             progress(k, n_steps, sum(p.stats.sent for p in ports))
     for port in ports:  # frames still held by a fault wrapper go out at the end
-        release = getattr(port.bus, "release_all", None)
-        if release is not None:
-            release()
+        if port.release_held():
             account(port)
     for port in watchers:  # what was sent in the last step reaches its receivers too
         settle(port, n_steps * dt_s)
@@ -130,11 +128,8 @@ def _run_delivered(ports: Sequence[BusPort], n_steps: int, dt_s: float,
         if progress is not None and k % every == 0:
             progress(k, n_steps, sum(p.stats.sent for p in ports))
     for port, _, take, _, _ in work:  # frames still held by a fault wrapper go out at the end
-        release = getattr(port.bus, "release_all", None)
-        if release is not None:
-            release()
-            if take is not None:
-                take()
+        if port.release_held() and take is not None:
+            take()
     for port in [*ports, *([monitor] if monitor is not None else [])]:
         port.drain()  # what was sent in the last step reaches its receivers too
 

@@ -185,9 +185,7 @@ def run_paced(ports: Sequence[BusPort], n_steps: int, dt_s: float, t0_monotonic:
         if progress is not None and k % every == 0:
             progress(k, n_steps, sum(p.stats.sent for p in ports))
     for port in ports:  # frames still held by a fault wrapper go out at the end
-        release = getattr(port.bus, "release_all", None)
-        if release is not None:
-            release()
+        port.release_held()
     if settle_s > 0.0:  # a kernel bus delivers a little after the send
         time.sleep(settle_s)
     for port in (*ports, *([monitor] if monitor is not None else [])):
