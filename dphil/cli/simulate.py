@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import shutil
 import sys
@@ -69,6 +70,7 @@ def print_summary(summary: RunSummary, file: TextIO | None = None) -> None:
 def run(args: argparse.Namespace) -> int:
     """Run the simulation and write its outputs."""
     from dphil.cli.progress import progress_bar
+    from dphil.report.figpool import FigurePool
     from dphil.report.output import write_run
     from dphil.run.sim import simulate
 
@@ -90,18 +92,21 @@ def run(args: argparse.Namespace) -> int:
     update, close = progress_bar(sc.run.dt_s, enabled=not (args.quiet or args.json))
     # traces spool beside the outputs (a 24-h run spools ~5.7 GB), not in a small /tmp
     spool = Path(tempfile.mkdtemp(prefix=".traces-", dir=out))
-    try:
+    # the figure workers import matplotlib while the loop runs, then draw in parallel
+    with contextlib.ExitStack() as stack:
+        pool = None if args.no_plots else stack.enter_context(FigurePool())
         try:
-            res = simulate(sc, args.trigger, progress=update, period_s=args.period, tap=tap,
-                           trace_dir=spool)
+            try:
+                res = simulate(sc, args.trigger, progress=update, period_s=args.period,
+                               tap=tap, trace_dir=spool)
+            finally:
+                close()
+                if tap is not None:
+                    tap.close()
+            summary = write_run(res, out, plots=not args.no_plots, pool=pool)
+            del res
         finally:
-            close()
-            if tap is not None:
-                tap.close()
-        summary = write_run(res, out, plots=not args.no_plots)
-        del res
-    finally:
-        shutil.rmtree(spool, ignore_errors=True)
+            shutil.rmtree(spool, ignore_errors=True)
     from dphil.report.html import write_report
 
     summary["report"] = write_report(out, plots=not args.no_plots).name

@@ -206,14 +206,52 @@ def jonswap_spectrum(
     return np.where(w > 0.0, s, 0.0)
 
 
+#: Nodes of the quadratures below: each converges geometrically (an analytic periodic
+#: integrand for I1, a doubly exponentially decaying one for K1), so these reach double
+#: precision for 0 < x <= X_LARGE (checked against scipy.special in the tests).
+_N_I1 = 96
+_H_K1, _T_K1 = 0.02, 22.0  # exp(-x (cosh 22 - 1)) underflows for x >= 1e-6
+#: Beyond this k d, K1/I1 < 1e-34: |R| is 1 in double precision.
+X_LARGE = 40.0
+
+
+def bessel_i1e(x: np.ndarray) -> np.ndarray:
+    """exp(-x) I1(x) for 0 < x <= X_LARGE: (1/pi) int_0^pi exp(x (cos t - 1)) cos t dt by
+    the midpoint rule, or below x = 0.01 its series (the integral cancels to ~x/2 there);
+    numpy only: scipy.special costs 0.2 s to import."""
+    t = (np.arange(_N_I1) + 0.5) * (math.pi / _N_I1)
+    c = np.cos(t)
+    quad = np.exp(np.multiply.outer(x, c - 1.0)) @ c / _N_I1
+    x2 = x * x
+    series = np.exp(-x) * x / 2.0 * (1.0 + x2 / 8.0 * (1.0 + x2 / 24.0 * (1.0 + x2 / 48.0)))
+    return np.where(x < 0.01, series, quad)
+
+
+def bessel_k1e(x: np.ndarray) -> np.ndarray:
+    """exp(x) K1(x) for 0 < x <= X_LARGE: int_0^inf exp(-x (cosh t - 1)) cosh t dt by the
+    trapezoidal rule (exponentially accurate for this integrand)."""
+    t = np.arange(0.0, _T_K1, _H_K1)
+    ch = np.cosh(t)
+    w = np.full(t.size, _H_K1)
+    w[0] = _H_K1 / 2.0
+    with np.errstate(under="ignore"):
+        return np.exp(-np.multiply.outer(x, ch - 1.0)) @ (ch * w)
+
+
 def ursell_reflection(omega_radps: np.ndarray | float, draft_m: float) -> np.ndarray:
     """Reflection coefficient |R| of a fixed vertical barrier of draft d in deep water."""
     kd = np.asarray(omega_radps, dtype=float) ** 2 / G_MPS2 * draft_m
-    # Ursell (1947): |R| = pi I1(kd) / sqrt(pi^2 I1(kd)^2 + K1(kd)^2), k = omega^2/g
-    from scipy.special import i1, k1  # here: scipy costs 0.3 s to import
-
-    a = math.pi * i1(kd)
-    return a / np.sqrt(a * a + k1(kd) ** 2)
+    # Ursell (1947): |R| = pi I1(kd) / sqrt(pi^2 I1(kd)^2 + K1(kd)^2), k = omega^2/g;
+    # with the scaled functions, K1 / I1 = k1e / i1e exp(-2 kd)
+    flat = kd.ravel()
+    out = np.ones_like(flat)
+    mid = (flat > 0.0) & (flat <= X_LARGE)
+    out[flat <= 0.0] = 0.0
+    x = flat[mid]
+    a = math.pi * bessel_i1e(x)
+    b = bessel_k1e(x) * np.exp(-2.0 * x)
+    out[mid] = a / np.sqrt(a * a + b * b)
+    return out.reshape(kd.shape)
 
 
 def wave_rows(t_s: np.ndarray, omega_radps: np.ndarray, phase_rad: np.ndarray,

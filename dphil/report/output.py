@@ -7,6 +7,7 @@ import zipfile
 from collections.abc import Mapping
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -14,6 +15,9 @@ from dphil.jsonio import write_json
 from dphil.run.schema import RunSummary
 from dphil.run.sim import RunResult
 from dphil.run.spool import TraceFiles
+
+if TYPE_CHECKING:
+    from dphil.report.figpool import FigurePool
 
 __all__ = ["write_json", "write_run", "write_timeseries"]
 
@@ -54,25 +58,29 @@ def write_timeseries(res: RunResult, path: Path) -> None:
 
 
 def write_run(res: RunResult, out: Path, plots: bool = True,
-              extra: RunSummary | None = None) -> RunSummary:
-    """Write everything about run ``res`` into directory ``out``; returns the summary."""
+              extra: RunSummary | None = None, pool: FigurePool | None = None) -> RunSummary:
+    """Write everything about run ``res`` into directory ``out``; returns the summary.
+    ``pool``: processes that draw the figures (else they are drawn here)."""
     out.mkdir(parents=True, exist_ok=True)
-    summary = res.summary()
-    if extra:
-        summary.update(extra)
+    figures = None
+    if plots:  # first, so that a pool's workers draw while the rest is written here
+        from dphil.report.plots import start_figures
+
+        figures = start_figures(res, out, pool)
     # timeseries.npz is mostly zlib, which runs without the GIL: beside the figures
-    with ThreadPoolExecutor(max_workers=1) as pool:
-        npz = pool.submit(write_timeseries, res, out / "timeseries.npz")
+    with ThreadPoolExecutor(max_workers=1) as writer:
+        npz = writer.submit(write_timeseries, res, out / "timeseries.npz")
+        summary = res.summary()
+        if extra:
+            summary.update(extra)
         with open(out / "transmissions.csv", "w", newline="") as fh:
             w = csv.writer(fh)
             w.writerow(["t_s", "channel", "value"])
             dt = res.scenario.run.dt_s
             for k, ch, value in res.tx:
                 w.writerow([f"{k * dt:.2f}", ch, repr(value)])
-        if plots:
-            from dphil.report.plots import run_figures
-
-            summary["figures"] = [p.name for p in run_figures(res, out)]
+        if figures is not None:
+            summary["figures"] = [p.name for p in figures()]
         npz.result()
     write_json(out / "summary.json", summary)
     return summary

@@ -84,6 +84,22 @@ def test_discrete_wave_amplitudes_keep_m0() -> None:
     assert np.sum(env.wave_amp_m**2) / 2.0 == pytest.approx(5.0**2 / 16.0, rel=0.03)
 
 
+def test_scaled_bessel_functions_equal_scipys() -> None:
+    """The quadratures that replace scipy.special (0.2 s to import) in the wave model."""
+    from scipy.special import i1, i1e, k1, k1e
+
+    from dphil.model.waves import X_LARGE, bessel_i1e, bessel_k1e
+
+    x = np.geomspace(1e-6, X_LARGE, 3001)
+    assert np.allclose(bessel_i1e(x), i1e(x), rtol=1e-13, atol=0.0)
+    assert np.allclose(bessel_k1e(x), k1e(x), rtol=1e-13, atol=0.0)
+    w = np.sqrt(np.geomspace(1e-6, 60.0, 500) * 9.81 / 4.0)  # kd from 1e-6 to 60 at d = 4 m
+    kd = w**2 / 9.81 * 4.0
+    a = math.pi * i1(kd)
+    assert np.allclose(ursell_reflection(w, 4.0), a / np.sqrt(a * a + k1(kd) ** 2),
+                       rtol=1e-12, atol=1e-300)
+
+
 def test_ursell_reflection_limits() -> None:
     d = 5.0
     w_small = 0.1  # kd = 0.0051: R ~ pi (kd)^2 / 2

@@ -40,9 +40,14 @@ def test_realisation_is_bit_identical_to_before_the_split() -> None:
         "gust_mps": (-4.3358302734375, 1.068122535215896, -7377.421429148577),
         "wind_speed_mps": (10.9641697265625, 16.368122535215896, 69137.87857085143),
         "wave_elevation_m": (-0.49458086820617964, 1.5950952147697335, -180.40017681103393),
-        "drift_envelope_npm": (80.38231868026196, 249.0108695987267, 4981653.831670143),
     }
     for name, (at_1234, last, total) in expected.items():
         a = getattr(e, name)
         assert (float(a[1234]), float(a[-1]), float(np.sum(a))) == (at_1234, last, total), name
-    assert e.mean_drift_npm == 900.8848658414947 and e.mean_wind_speed_mps == 15.3
+    # the drift uses Ursell's reflection, whose Bessel functions are now numpy quadratures
+    # (not scipy.special's): equal to 1e-14, not bit for bit
+    a = e.drift_envelope_npm
+    assert np.allclose([a[1234], a[-1], np.sum(a), e.mean_drift_npm],
+                       [80.38231868026196, 249.0108695987267, 4981653.831670143,
+                        900.8848658414947], rtol=1e-14, atol=0.0)
+    assert e.mean_wind_speed_mps == 15.3

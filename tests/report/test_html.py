@@ -37,8 +37,8 @@ def test_report_is_self_contained(run_dir):
     assert "<link" not in text and "<script" not in text
     assert not re.search(r"src=['\"](?!data:)", text)  # every image is a data URI
     n_figs = len(list(run_dir.glob("fig*.png")))
-    assert n_figs >= 6
-    assert text.count("src='data:image/png;base64,") == n_figs + 1  # + Fig. 1
+    assert n_figs >= 7 and (run_dir / "fig1_hysteresis.png").exists()
+    assert text.count("src='data:image/png;base64,") == n_figs  # Fig. 1 once, from its file
     for caption in ("Fig. 1", "Fig. 4a", "Fig. 4b", "Fig. 4c", "Fig. 5", "Fig. 6", "Fig. 7"):
         assert caption in text
     assert "Table 2" in text and "Table 3" in text and "<td>1.406</td>" in text  # paper MAE x

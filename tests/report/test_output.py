@@ -102,7 +102,7 @@ def test_importing_the_report_does_not_import_matplotlib():
 def test_timeseries_written_beside_the_figures_is_intact(runs, tmp_path):
     disk, mem = runs  # timeseries.npz is written in a thread while the figures read traces
     summary = write_run(disk, tmp_path)
-    assert len(summary["figures"]) == 6
+    assert len(summary["figures"]) == 7
     with np.load(tmp_path / "timeseries.npz") as a:
         for key in mem.traces:
             assert np.array_equal(a[key.replace(".", "__")], mem.traces[key], equal_nan=True)

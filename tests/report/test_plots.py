@@ -22,7 +22,34 @@ def test_wrap_gaps_cuts_the_line_at_a_wrap_only():
 def test_run_figures_writes_every_figure(paper, tmp_path):
     res = simulate(paper, "self", duration_s=2.0, seed=1)
     files = run_figures(res, tmp_path)
-    assert [f.name for f in files] == ["fig4a_trajectory.png", "fig4b_eta.png", "fig4c_tau.png",
+    assert [f.name for f in files] == ["fig1_hysteresis.png", "fig4a_trajectory.png",
+                                       "fig4b_eta.png", "fig4c_tau.png",
                                        "fig5_trigger_intervals.png", "fig6_lambda_hat.png",
                                        "fig7_inputs.png"]
     assert all(f.stat().st_size > 5_000 for f in files)
+
+
+def test_a_figure_pool_draws_the_same_files(paper, tmp_path):
+    """The figures drawn by FigurePool's worker processes are the files drawn in-process,
+    byte for byte (they draw from the same decimated FigureData)."""
+    from dphil.report.figpool import FigurePool
+
+    res = simulate(paper, "self", duration_s=3.0, seed=2)
+    here = run_figures(res, tmp_path / "here")
+    with FigurePool() as pool:
+        there = run_figures(res, tmp_path / "pool", pool)
+    assert [p.name for p in there] == [p.name for p in here]
+    for a, b in zip(here, there):
+        assert a.read_bytes() == b.read_bytes(), a.name
+
+
+def test_figure_data_is_small_and_decimated(paper):
+    from dphil.report.figdata import MAX_POINTS, figure_data
+
+    res = simulate(paper, "self", duration_s=120.0, seed=2)  # 12,000 samples per trace
+    d = figure_data(res)
+    lengths = [len(t) for lines in d.lines.values() for t, _ in lines]
+    assert max(lengths) <= MAX_POINTS + 1 < res.n_steps  # + a wrap gap at most
+    assert len(d.path_xy) <= MAX_POINTS and d.path_xy[0].tolist() == \
+        res.traces["plant.eta"][0, :2].tolist()
+    assert d.only(["tau"]).lines.keys() == {"tau"}

@@ -1,0 +1,93 @@
+"""Worker processes that draw a run's figures while the run is still going on.
+
+matplotlib takes a third of a second to import and about a second to draw the seven figures
+of a run; in one process that all comes after the loop.  A :class:`FigurePool` started before
+the run imports matplotlib in its workers while the loop runs (on the other core), and then
+draws the figures two at a time from the decimated :class:`~dphil.report.figdata.FigureData`
+(a few hundred kB each way).  The figures are the same files as drawn in one process.
+
+Workers are forked where the platform can (Linux: no second import of numpy and dphil), else
+spawned.  A pool that cannot start (no processes allowed, say) is not an error: the figures
+are then drawn in the calling process, as without a pool.
+"""
+
+from __future__ import annotations
+
+import logging
+import multiprocessing
+import signal
+from collections.abc import Callable
+from concurrent.futures import Future, ProcessPoolExecutor
+from pathlib import Path
+from types import TracebackType
+
+from dphil.report.figdata import FigureData
+
+log = logging.getLogger(__name__)
+
+#: Worker processes (this machine class has 2 cores; the figures are 7 similar jobs).
+WORKERS = 2
+
+
+def _warm() -> None:
+    """Worker start: leave signals to the parent (a Ctrl-C at the terminal reaches the whole
+    process group: the parent stops, then stops the pool), then import matplotlib and the
+    drawing code (while the parent runs)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    from dphil.report.plots import _pyplot
+
+    _pyplot()
+
+
+def _ready() -> bool:
+    return True
+
+
+def _draw(name: str, data: FigureData, out: str) -> str:
+    from dphil.report.plots import draw
+
+    return str(draw(name, data, Path(out)))
+
+
+class FigurePool:
+    """Processes drawing run figures; a context manager (closed on exit)."""
+
+    def __init__(self, workers: int = WORKERS) -> None:
+        self._ex: ProcessPoolExecutor | None = None
+        methods = multiprocessing.get_all_start_methods()
+        ctx = multiprocessing.get_context("fork" if "fork" in methods else "spawn")
+        try:
+            self._ex = ProcessPoolExecutor(workers, mp_context=ctx, initializer=_warm)
+            # the first submissions start every worker now, so they import while the run goes
+            self._started = [self._ex.submit(_ready) for _ in range(workers)]
+        except OSError as exc:  # no processes here: draw in this process instead
+            log.info("figure workers not started (%s): drawing in this process", exc)
+            self._ex = None
+
+    def start(self, data: FigureData, out: Path) -> Callable[[], list[Path]]:
+        """Start drawing every run figure (dphil.report.plots.FIGURES) of ``data`` into
+        ``out``; the returned function waits and gives the files, in FIGURES' order."""
+        from dphil.report.plots import FIGURES, draw
+
+        if self._ex is None:
+            return lambda: [draw(name, data, out) for name in FIGURES]
+        # the slowest figures first, so that two workers finish together
+        order = sorted(FIGURES, key=lambda n: -len(FIGURES[n][1]) - 10 * ("fig5" in n))
+        jobs: dict[str, Future[str]] = {
+            name: self._ex.submit(_draw, name, data.only(FIGURES[name][1]), str(out))
+            for name in order}
+        return lambda: [Path(jobs[name].result()) for name in FIGURES]
+
+    def close(self) -> None:
+        """Stop the workers (at once if nothing is queued)."""
+        if self._ex is not None:
+            self._ex.shutdown(wait=True, cancel_futures=True)
+            self._ex = None
+
+    def __enter__(self) -> FigurePool:
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        self.close()
