@@ -42,6 +42,16 @@ _NMT_TRANSITIONS: dict[int, NmtState] = {
 }
 
 
+def _first_step_beyond(timeout_s: float, dt_s: float) -> int:
+    """The smallest m >= 1 with m * dt_s > timeout_s, as the watchdog computes the age."""
+    m = max(1, int(timeout_s / dt_s) - 1)
+    while m > 1 and (m - 1) * dt_s > timeout_s:
+        m -= 1
+    while m * dt_s <= timeout_s:
+        m += 1
+    return m
+
+
 def _state_name(state: int) -> str:
     try:
         return NmtState(state).name
@@ -86,6 +96,11 @@ class ThrusterEcu(Node):
         self._last_heard_k = 0
         self.failsafe_since: int | None = None
         self.off = False  # lost (a thruster_loss event): no thrust, no frames, deaf
+        # steps before this one change nothing unless a message arrives (see _settle)
+        self._idle_until = 0
+        self._touched = True
+        self._thrust = 0.0
+        self._timeout_k = _first_step_beyond(self.watchdog.controller_timeout_s, dt_s)
         self.set_outages(outages_s)
 
     def set_outages(self, windows_s: Sequence[tuple[float, float]]) -> None:
@@ -94,6 +109,7 @@ class ThrusterEcu(Node):
         self._outages = tuple((round(t0 / self.dt), round(t1 / self.dt))
                               for t0, t1 in sorted(windows_s))
         self._next_edge = min((k0 for k0, _ in self._outages), default=1 << 62)
+        self._idle_until = 0
 
     def _outage_edge(self, k: int) -> None:
         """Stop (lost) or restart (regained) at step k; either way from the power-on state."""
@@ -118,6 +134,7 @@ class ThrusterEcu(Node):
         self.allocate_trace(n_steps, {"v_p": 1, "u_p": 1, "thrust_n": 1, "bearing": 1})
 
     def handle(self, msg: Message) -> None:
+        self._touched = True
         if self.off:
             return
         if isinstance(msg, NmtCommand):
@@ -231,6 +248,39 @@ class ThrusterEcu(Node):
             self.bearing = wrap_pi(self.bearing + err)
 
     def step(self, k: int) -> list[Message]:
+        if k < self._idle_until and not self._touched:  # nothing can change (see _settle)
+            tr = self.trace
+            if tr and k < len(tr["v_p"]):
+                tr["v_p"][k] = self.v
+                tr["u_p"][k] = self.u
+                tr["thrust_n"][k] = self._thrust
+                tr["bearing"][k] = self.bearing
+            return []
+        out = self._step(k)
+        self._settle(k)
+        return out
+
+    def _settle(self, k: int) -> None:
+        """After step k: the steps before ``_idle_until`` change nothing and send nothing if
+        no message arrives meanwhile: the servo is at its targets (a bearing already wrapped),
+        the ECU and its watchdog are in their quiet states, and until then no heartbeat, no
+        periodic feedback, no watchdog timeout and no outage edge is due.  ``step`` then only
+        writes the trace (the values of this step)."""
+        self._touched = False
+        if (self.off or self.failsafe_since is not None or self._heard
+                or self.nmt_state != NmtState.OPERATIONAL or self._bootup_pending
+                or self._nmt_event is not None or self._state_changed
+                or self.p_target != self.p_cmd
+                or (self.bearing_channel is not None
+                    and (self.bearing_target != self.bearing
+                         or wrap_pi(self.bearing) != self.bearing))):
+            self._idle_until = 0
+            return
+        heartbeat = (k // self._hb_every + 1) * self._hb_every
+        self._idle_until = min(self._next_edge, heartbeat, self._last_fb_k + self._fb_every,
+                               self._last_heard_k + self._timeout_k)
+
+    def _step(self, k: int) -> list[Message]:
         if k >= self._next_edge:
             self._outage_edge(k)
         if self.off:
@@ -242,7 +292,7 @@ class ThrusterEcu(Node):
         out: list[Message] = []
         self._watchdog(k)
         self._servo()
-        thrust = self.thrust_n
+        thrust = self._thrust = self.thrust_n
         status = ThrusterStatus.READY
         if abs(self.u) > 1.0:
             status |= ThrusterStatus.SATURATED

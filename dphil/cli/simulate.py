@@ -94,10 +94,15 @@ def run(args: argparse.Namespace) -> int:
     spool = Path(tempfile.mkdtemp(prefix=".traces-", dir=out))
     # the figure workers import matplotlib while the loop runs, then draw in parallel
     with contextlib.ExitStack() as stack:
-        pool = None if args.no_plots else stack.enter_context(FigurePool())
+        pool = None if args.no_plots else stack.enter_context(FigurePool(out=out))
         try:
+            def step(k: int, n: int, frames: int) -> None:
+                if k == 0 and pool is not None:  # the loop begins: the workers start
+                    pool.launch()
+                update(k, n, frames)
+
             try:
-                res = simulate(sc, args.trigger, progress=update, period_s=args.period,
+                res = simulate(sc, args.trigger, progress=step, period_s=args.period,
                                tap=tap, trace_dir=spool)
             finally:
                 close()

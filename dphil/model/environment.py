@@ -33,6 +33,7 @@ import numpy as np
 
 from dphil.model.current import CurrentLoad, CurrentParams
 from dphil.model.schedule import EventSchedule
+from dphil.model.series import sum_cos, wave_series
 from dphil.model.ship import ShipParams
 from dphil.model.waves import (
     G_MPS2,
@@ -58,7 +59,6 @@ __all__ = [
     "norsok_mean_wind_speed", "norsok_peak_period", "norsok_wind_spectrum", "ursell_reflection",
 ]
 
-_TIME_CHUNK = 4096  # rows per block in the precomputation (bounds memory, not physics)
 
 
 @dataclass(frozen=True)
@@ -200,33 +200,16 @@ class Environment:
     # -- precomputation helpers ---------------------------------------------------------------
 
     def _sum_cos(self, omega: np.ndarray, phase: np.ndarray, amp: np.ndarray) -> np.ndarray:
-        """sum_i amp_i cos(omega_i t + phase_i) on the grid, in time blocks."""
-        out = np.empty_like(self.t_s)
-        for k0 in range(0, self.t_s.size, _TIME_CHUNK):
-            t = self.t_s[k0 : k0 + _TIME_CHUNK]
-            out[k0 : k0 + t.size] = (np.cos(np.outer(t, omega) + phase) * amp).sum(axis=1)
-        return out
+        """sum_i amp_i cos(omega_i t + phase_i) on the grid (dphil.model.series)."""
+        return sum_cos(self.t_s, omega, phase, amp)
 
     def _wave_series(self, half_rho_g: float) -> tuple[np.ndarray, np.ndarray]:
         """Wave elevation at the origin and Newman slow-drift envelope on the grid."""
-        waves = self.params.waves
+        slowly = self.params.waves.drift.slowly_varying
         amp = self.wave_amp_m
-        amp_r = amp * self.wave_reflection
-        eta = np.empty_like(self.t_s)
-        env = np.empty_like(self.t_s)
-        for k0 in range(0, self.t_s.size, _TIME_CHUNK):
-            t = self.t_s[k0 : k0 + _TIME_CHUNK]
-            theta = np.outer(t, self.wave_omega_radps) + self.wave_phase_rad
-            cos_t = np.cos(theta)
-            # first-order elevation: eta = sum a_i cos(theta_i)
-            eta[k0 : k0 + t.size] = (cos_t * amp).sum(axis=1)
-            if waves.drift.slowly_varying:
-                # Newman's approximation T_ij = sqrt(T_ii T_jj):
-                # F(t) = 0.5 rho g |sum a_i R_i exp(i theta_i)|^2
-                re = (cos_t * amp_r).sum(axis=1)
-                im = (np.sin(theta) * amp_r).sum(axis=1)
-                env[k0 : k0 + t.size] = half_rho_g * (re * re + im * im)
-        if not waves.drift.slowly_varying:
+        eta, env = wave_series(self.t_s, self.wave_omega_radps, self.wave_phase_rad, amp,
+                               amp * self.wave_reflection if slowly else None, half_rho_g)
+        if not slowly:
             env[:] = self.mean_drift_npm
         return eta, env
 

@@ -44,39 +44,63 @@ def _ready() -> bool:
     return True
 
 
-def _draw(name: str, data: FigureData, out: str) -> str:
+def _draw(name: str, data: FigureData | None, out: str) -> str:
     from dphil.report.plots import draw
 
     return str(draw(name, data, Path(out)))
 
 
 class FigurePool:
-    """Processes drawing run figures; a context manager (closed on exit)."""
+    """Processes drawing run figures; a context manager (closed on exit).  With ``out``, the
+    figures that need no run (Fig. 1) are drawn into it at once, while the run goes on."""
 
-    def __init__(self, workers: int = WORKERS) -> None:
+    def __init__(self, workers: int = WORKERS, out: Path | None = None) -> None:
+        self.workers = workers
+        self.out = out
         self._ex: ProcessPoolExecutor | None = None
+        self._launched = False
+        self._early: dict[str, tuple[Path, Future[str]]] = {}
+
+    def launch(self) -> None:
+        """Start the workers (once; :meth:`start` does it too): they import matplotlib and
+        draw the STATIC figures into ``out`` meanwhile.  Call it when the run's loop begins
+        (its set-up, two threads, has both cores until then)."""
+        from dphil.report.plots import STATIC
+
+        if self._launched:
+            return
+        self._launched = True
         methods = multiprocessing.get_all_start_methods()
         ctx = multiprocessing.get_context("fork" if "fork" in methods else "spawn")
         try:
-            self._ex = ProcessPoolExecutor(workers, mp_context=ctx, initializer=_warm)
+            self._ex = ex = ProcessPoolExecutor(self.workers, mp_context=ctx, initializer=_warm)
             # the first submissions start every worker now, so they import while the run goes
-            self._started = [self._ex.submit(_ready) for _ in range(workers)]
+            for _ in range(self.workers):
+                ex.submit(_ready)
         except OSError as exc:  # no processes here: draw in this process instead
             log.info("figure workers not started (%s): drawing in this process", exc)
             self._ex = None
+            return
+        if self.out is not None:
+            self.out.mkdir(parents=True, exist_ok=True)
+            self._early = {name: (self.out, ex.submit(_draw, name, None, str(self.out)))
+                           for name in STATIC}
 
     def start(self, data: FigureData, out: Path) -> Callable[[], list[Path]]:
         """Start drawing every run figure (dphil.report.plots.FIGURES) of ``data`` into
         ``out``; the returned function waits and gives the files, in FIGURES' order."""
         from dphil.report.plots import FIGURES, draw
 
+        self.launch()
         if self._ex is None:
             return lambda: [draw(name, data, out) for name in FIGURES]
+        ex = self._ex
+        jobs = {name: job for name, (where, job) in self._early.items() if where == out}
         # the slowest figures first, so that two workers finish together
-        order = sorted(FIGURES, key=lambda n: -len(FIGURES[n][1]) - 10 * ("fig5" in n))
-        jobs: dict[str, Future[str]] = {
-            name: self._ex.submit(_draw, name, data.only(FIGURES[name][1]), str(out))
-            for name in order}
+        order = sorted(set(FIGURES) - set(jobs),
+                       key=lambda n: -len(FIGURES[n][1]) - 10 * ("fig5" in n))
+        jobs.update({name: ex.submit(_draw, name, data.only(FIGURES[name][1]), str(out))
+                     for name in order})
         return lambda: [Path(jobs[name].result()) for name in FIGURES]
 
     def close(self) -> None:

@@ -31,9 +31,8 @@ if TYPE_CHECKING:
 
     from dphil.report.figpool import FigurePool
 
-__all__ = ["FIGURES", "MAX_POINTS", "draw", "envelope", "figure1", "run_figures", "start_figures",
-           "stride",
-           "wrap_gaps"]
+__all__ = ["FIGURES", "MAX_POINTS", "STATIC", "draw", "envelope", "figure1", "run_figures",
+           "start_figures", "stride", "wrap_gaps"]
 
 
 def _pyplot() -> Any:
@@ -184,10 +183,17 @@ FIGURES: dict[str, tuple[Draw, tuple[str, ...]]] = {
 }
 
 
-def draw(name: str, data: FigureData, out: Path) -> Path:
-    """Draw run figure ``name`` (a key of :data:`FIGURES`) from ``data`` into ``out/name``."""
+#: The figures of FIGURES that draw no run data (drawn while a run goes on, see figpool).
+STATIC = ("fig1_hysteresis.png",)
+
+
+def draw(name: str, data: FigureData | None, out: Path) -> Path:
+    """Draw run figure ``name`` (a key of :data:`FIGURES`) from ``data`` into ``out/name``
+    (``data`` may be None for the STATIC ones)."""
     fn, _ = FIGURES[name]
-    return fn(_pyplot(), data, out / name)
+    if data is None and name not in STATIC:
+        raise ValueError(f"figure {name} draws a run: it needs the run's FigureData")
+    return fn(_pyplot(), data, out / name)  # type: ignore[arg-type]
 
 
 def run_figures(res: RunResult, out: Path, pool: FigurePool | None = None) -> list[Path]:

@@ -290,3 +290,15 @@ def test_a_sea_steeper_than_the_dnv_limit_is_refused() -> None:
     WaveParams(hs_m=0.936, tp_s=3.0)  # just inside the limit (0.9368 m)
     WaveParams(hs_m=15.0, tp_s=12.1)  # long enough
     WaveParams(hs_m=15.0)  # the NORSOK Tp of 15 m (16.5 s): 1/28
+
+
+def test_precomputation_in_two_threads_is_bit_identical_to_one(monkeypatch) -> None:
+    from dphil.model import series
+
+    monkeypatch.setattr(series, "PRECOMPUTE_THREADS", 1)
+    one = Environment(EnvironmentParams(), seed=5, duration_s=100.0)
+    monkeypatch.setattr(series, "PRECOMPUTE_THREADS", 2)
+    two = Environment(EnvironmentParams(), seed=5, duration_s=100.0)
+    assert one.n_steps > 2 * series.TIME_CHUNK  # several blocks
+    for name in ("gust_mps", "wave_elevation_m", "drift_envelope_npm"):
+        assert getattr(one, name).tobytes() == getattr(two, name).tobytes(), name

@@ -36,7 +36,7 @@ def test_a_figure_pool_draws_the_same_files(paper, tmp_path):
 
     res = simulate(paper, "self", duration_s=3.0, seed=2)
     here = run_figures(res, tmp_path / "here")
-    with FigurePool() as pool:
+    with FigurePool(out=tmp_path / "pool") as pool:  # Fig. 1 drawn at once, the rest later
         there = run_figures(res, tmp_path / "pool", pool)
     assert [p.name for p in there] == [p.name for p in here]
     for a, b in zip(here, there):
