@@ -27,15 +27,25 @@ def _version() -> str:
         return "unknown (not installed)"
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """The top-level parser with every available subcommand registered."""
+def _chosen(argv: list[str]) -> str | None:
+    """The subcommand ``argv`` names (its first word, if it is one), else None."""
+    for token in argv:
+        if not token.startswith("-"):
+            return token if token in SUBCOMMANDS else None
+    return None
+
+
+def build_parser(only: str | None = None) -> argparse.ArgumentParser:
+    """The top-level parser with every available subcommand registered, or only subcommand
+    ``only`` (then no other subcommand's module is imported: ``dphil busload`` on a small log
+    starts without the simulation's modules)."""
     parser = argparse.ArgumentParser(
         prog="dphil",
         description="HIL bridge over CAN for DP ships with self-triggered thruster channels.",
     )
     parser.add_argument("--version", action="version", version=f"dphil {_version()}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-    for name in SUBCOMMANDS:
+    for name in SUBCOMMANDS if only is None else (only,):
         try:
             module = importlib.import_module(f"dphil.cli.{name}")
         except ModuleNotFoundError as exc:  # a subcommand not yet built
@@ -48,8 +58,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     """Parse ``argv`` and run the chosen subcommand."""
-    parser = build_parser()
     argv = sys.argv[1:] if argv is None else argv
+    parser = build_parser(_chosen(argv))
     for token in argv:  # argparse turns `--seed=--` into an empty list, not an error
         if token.startswith("-") and token.endswith("=--"):
             parser.error(f"argument {token[:-3]}: expected a value, got '--'")

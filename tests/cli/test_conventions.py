@@ -138,3 +138,17 @@ def test_fd_flags_as_python_can_takes_them():
     with pytest.raises(ConfigError, match="needs --fd"):
         fd_kwargs(p.parse_args(["plant", "--data-bitrate", "2000000"]))
     assert p.parse_args(["busload", "-i", "virtual", "-c", "x", "--fd"]).fd is True
+
+
+def test_a_subcommand_imports_only_its_own_module(tmp_path):
+    """``dphil busload`` starts without the simulation's modules (issue 12: a small log
+    analysed in under 0.4 s); every subcommand is still listed where none is named."""
+    log = tmp_path / "small.log"
+    log.write_text("(0.000000) vcan0 123#00 R\n(0.010000) vcan0 123#01 R\n")
+    code = ("import sys; from dphil.cli.main import main; "
+            f"rc = main(['busload', {str(log)!r}, '-b', '500000', '-q']); "
+            "sys.exit(10 * rc + any(m in sys.modules for m in "
+            "('dphil.scenario', 'dphil.run.sim', 'matplotlib', 'dphil.cli.simulate')))")
+    assert subprocess.run([sys.executable, "-c", code]).returncode == 0
+    with pytest.raises(SystemExit):
+        main(["simulat"])  # a misspelled command: argparse lists every choice
