@@ -18,6 +18,7 @@ import multiprocessing
 import signal
 from collections.abc import Callable
 from concurrent.futures import Future, ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 from types import TracebackType
 
@@ -99,9 +100,30 @@ class FigurePool:
         # the slowest figures first, so that two workers finish together
         order = sorted(set(FIGURES) - set(jobs),
                        key=lambda n: -len(FIGURES[n][1]) - 10 * ("fig5" in n))
-        jobs.update({name: ex.submit(_draw, name, data.only(FIGURES[name][1]), str(out))
-                     for name in order})
-        return lambda: [Path(jobs[name].result()) for name in FIGURES]
+        for name in order:
+            try:
+                jobs[name] = ex.submit(_draw, name, data.only(FIGURES[name][1]), str(out))
+            except BrokenProcessPool:  # a worker died: _wait draws what is missing
+                break
+        return lambda: self._wait(jobs, data, out)
+
+    @staticmethod
+    def _wait(jobs: dict[str, Future[str]], data: FigureData, out: Path) -> list[Path]:
+        """The files of ``jobs``; a figure whose worker died (killed, out of memory) is drawn
+        here instead, with a warning."""
+        from dphil.report.plots import FIGURES, draw
+
+        files = []
+        for name in FIGURES:
+            job = jobs.get(name)
+            try:
+                if job is None:
+                    raise BrokenProcessPool("not submitted")
+                files.append(Path(job.result()))
+            except BrokenProcessPool as exc:
+                log.warning("figure worker lost (%s): drawing %s here", exc, name)
+                files.append(draw(name, data, out))
+        return files
 
     def close(self) -> None:
         """Stop the workers (at once if nothing is queued)."""

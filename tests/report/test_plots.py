@@ -53,3 +53,21 @@ def test_figure_data_is_small_and_decimated(paper):
     assert len(d.path_xy) <= MAX_POINTS and d.path_xy[0].tolist() == \
         res.traces["plant.eta"][0, :2].tolist()
     assert d.only(["tau"]).lines.keys() == {"tau"}
+
+
+def test_figures_of_a_killed_worker_are_drawn_here(paper, tmp_path, caplog):
+    """A figure worker that dies (OOM killer, a stray SIGKILL) costs time, not figures."""
+    import os
+    import signal
+
+    from dphil.report.figpool import FigurePool
+
+    res = simulate(paper, "self", duration_s=2.0, seed=1)
+    with FigurePool() as pool:
+        pool.launch()
+        for pid in list(pool._ex._processes):  # type: ignore[union-attr]
+            os.kill(pid, signal.SIGKILL)
+        files = run_figures(res, tmp_path, pool)
+    assert [f.name for f in files] == [f.name for f in run_figures(res, tmp_path / "ref")]
+    assert all(f.stat().st_size > 5_000 for f in files)
+    assert "figure worker lost" in caplog.text
