@@ -2,6 +2,7 @@
 (the machine is shared: compare ratios from one run, not figures from different runs).
 
 Run:  python bench/bench_hil.py [--repeat N] [--duration S] [--rt-duration S] [--no-fifo]
+      (--repeat 0: the real-time part only)
 
 1. The 300-s paper scenario in lockstep on dphil's in-process bus (inproc), on python-can's
    VirtualBus (virtual, the anchor) and in one process (`dphil simulate`), interleaved, N times
@@ -11,7 +12,8 @@ Run:  python bench/bench_hil.py [--repeat N] [--duration S] [--rt-duration S] [-
    lockstep on the embedded bus >= 60x real time.
 2. A real-time run (default 60 s) on inproc: lateness of each node's sends against its
    scheduled instant, p50 / p99 / max, and how the pacing loop was scheduled.  Targets: p99
-   < 1 ms, max < 5 ms on an idle machine.
+   < 1 ms, max < 5 ms on an idle machine.  The garbage collections the pacing loop ran between
+   steps are counted (none runs inside a step).
 """
 
 from __future__ import annotations
@@ -73,7 +75,10 @@ def realtime(duration: float, fifo: bool) -> None:
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory() as d:
         res = run_hil(sc, HilOptions(mode="realtime", sched_fifo=fifo), Path(d))
-    print(f"  {time.perf_counter() - t0:.1f} s; {res.realtime['describe'] if res.realtime else ''}")
+    rt = res.realtime or {}
+    print(f"  {time.perf_counter() - t0:.1f} s; {rt.get('describe', '')}; "
+          f"{rt.get('gc_collections', 0)} collections between steps, longest "
+          f"{rt.get('gc_longest_ms', 0.0):.2f} ms")
     print(f"  {'node':11} {'steps':>6} {'p50 ms':>8} {'p99 ms':>8} {'max ms':>8}")
     worst_p99 = worst_max = 0.0
     for role, node in res.nodes.items():
@@ -87,7 +92,8 @@ def realtime(duration: float, fifo: bool) -> None:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
-    ap.add_argument("--repeat", type=int, default=3, help="runs of each kind (median; 3)")
+    ap.add_argument("--repeat", type=int, default=3,
+                    help="lockstep runs of each kind (median; 3; 0: skip the lockstep part)")
     ap.add_argument("--duration", type=float, default=300.0, help="lockstep scenario, s")
     ap.add_argument("--rt-duration", type=float, default=60.0,
                     help="real-time run, s (0: skip)")
@@ -95,7 +101,8 @@ def main() -> None:
                     help="real time: do not try SCHED_FIFO for the pacing thread")
     args = ap.parse_args()
     print(f"{' '.join([os.path.basename(sys.executable), *sys.argv])}")
-    lockstep(args.duration, args.repeat)
+    if args.repeat > 0:
+        lockstep(args.duration, args.repeat)
     if args.rt_duration > 0:
         realtime(args.rt_duration, not args.no_fifo)
 

@@ -10,14 +10,21 @@ Two drivers:
   ``time.monotonic``: it sleeps to just before the deadline and spins the rest (the last
   ``spin_s``), instead of one thread per node contending for the GIL, each sleeping to its own
   schedule.  Optionally SCHED_FIFO for the pacing thread, where the OS permits it.
+
+The cyclic garbage collector never runs inside a step of the pacing loop: :func:`pacing`
+collects and freezes what exists before the loop, and :func:`run_paced` turns automatic
+collection off for the loop and runs the collections CPython would have run in the slack after
+a step (:class:`SlackCollector`), so that none lands between a deadline and a node's sends.
 """
 
 from __future__ import annotations
 
-__all__ = ["SPIN_S", "Pacing", "lateness_stats", "pacing", "run_paced", "run_realtime"]
+__all__ = ["GC_OVERDUE", "GC_SLACK_S", "SPIN_S", "Pacing", "SlackCollector", "lateness_stats",
+           "pacing", "run_paced", "run_realtime"]
 
 import contextlib
 import gc
+import logging
 import os
 import threading
 import time
@@ -34,6 +41,15 @@ from dphil.run.lockstep import pending_counter
 SPIN_S = 0.0005
 #: SCHED_FIFO priority asked for the pacing thread (1..99; low: above every SCHED_OTHER task)
 FIFO_PRIORITY = 10
+#: a garbage collection is started between steps only if at least this long is left before
+#: the next deadline (a young collection takes well under 1 ms) ...
+GC_SLACK_S = 0.002
+#: ... unless this many times the generation-0 threshold of allocations is pending (a loop
+#: with no slack still collects, late rather than never)
+GC_OVERDUE = 8
+
+log = logging.getLogger(__name__)
+_current = threading.local()  # the Pacing of this thread's pacing() block, for run_paced
 
 
 def lateness_stats(lateness_s: list[float]) -> dict[str, float | int | None]:
@@ -85,10 +101,12 @@ class Pacing:
     fifo: str  # "used", "not requested", "not permitted: ...", "not available on this OS"
     spin_ms: float
     gc: str  # what was done about the cyclic garbage collector during the loop
+    gc_collections: int = 0  # collections run between steps (run_paced)
+    gc_longest_ms: float = 0.0  # the longest of them
 
     def describe(self) -> str:
         """One line, e.g. "one pacing thread for 8 nodes, SCHED_OTHER (SCHED_FIFO not
-        permitted: ...), spin 0.5 ms"."""
+        permitted: ...), spin 0.5 ms, gc frozen, collected between steps"."""
         pol = self.policy if self.policy == "SCHED_OTHER" else f"{self.policy} {self.priority}"
         why = "" if self.fifo == "used" else f" (SCHED_FIFO {self.fifo})"
         return (f"one pacing thread for {self.nodes} nodes, {pol}{why}, spin "
@@ -98,7 +116,8 @@ class Pacing:
         return {"pacing": "one pacing thread" if self.threads == 1 else
                 f"{self.threads} threads", "threads": self.threads, "nodes": self.nodes,
                 "policy": self.policy, "priority": self.priority, "sched_fifo": self.fifo,
-                "spin_ms": self.spin_ms, "gc": self.gc, "describe": self.describe()}
+                "spin_ms": self.spin_ms, "gc": self.gc, "gc_collections": self.gc_collections,
+                "gc_longest_ms": self.gc_longest_ms, "describe": self.describe()}
 
 
 @contextlib.contextmanager
@@ -108,10 +127,12 @@ def pacing(nodes: int, fifo: bool = True, spin_s: float = SPIN_S) -> Iterator[Pa
     With ``fifo``, SCHED_FIFO (priority :data:`FIFO_PRIORITY`) is tried for this thread only
     (Linux: pid 0 of sched_setscheduler is the calling thread); if the OS refuses (no
     CAP_SYS_NICE / RLIMIT_RTPRIO) the thread stays SCHED_OTHER and the refusal is reported.
-    The cyclic garbage collector's existing objects are frozen (``gc.freeze``) so that a
-    collection during the run only scans what the run allocates.
+    The cyclic garbage collector's existing objects are collected and frozen (``gc.freeze``)
+    so that a collection during the run only scans what the run allocates; :func:`run_paced`
+    in this block runs those collections between steps (and records them here).
     """
-    info = Pacing(1, nodes, "SCHED_OTHER", 0, "not requested", spin_s * 1e3, "frozen")
+    info = Pacing(1, nodes, "SCHED_OTHER", 0, "not requested", spin_s * 1e3,
+                  "frozen, collected between steps")
     restore: tuple[int, Any] | None = None
     if fifo:
         if not hasattr(os, "sched_setscheduler") or not hasattr(os, "SCHED_FIFO"):
@@ -127,13 +148,57 @@ def pacing(nodes: int, fifo: bool = True, spin_s: float = SPIN_S) -> Iterator[Pa
                 info.policy, info.priority, info.fifo = "SCHED_FIFO", FIFO_PRIORITY, "used"
     gc.collect()
     gc.freeze()
+    outer, _current.pacing = getattr(_current, "pacing", None), info
     try:
         yield info
     finally:
+        _current.pacing = outer
         gc.unfreeze()
         if restore is not None:
             with contextlib.suppress(OSError):  # lowering the policy is always allowed
                 os.sched_setscheduler(0, restore[0], restore[1])
+
+
+class SlackCollector:
+    """The cyclic garbage collector, off while a paced loop runs (context manager); the
+    collections CPython would have started itself are run between steps instead, in the slack
+    before the next deadline, so that none lands between a deadline and a node's sends.
+
+    A collection is due once generation 0's count exceeds its threshold; the generation is the
+    oldest whose count exceeds its threshold, as CPython chooses it.  It is started only with
+    :data:`GC_SLACK_S` left before the next deadline, or (a loop with no slack) once
+    :data:`GC_OVERDUE` times the threshold is pending.  Collection left off by the caller
+    (``gc.disable()``) stays off; afterwards automatic collection is as it was.
+    """
+
+    def __init__(self, slack_s: float = GC_SLACK_S) -> None:
+        self.slack_s = slack_s
+        self.collections = 0
+        self.longest_s = 0.0
+        self._was_enabled = False
+
+    def __enter__(self) -> SlackCollector:
+        self._was_enabled = gc.isenabled()
+        gc.disable()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self._was_enabled:
+            gc.enable()
+
+    def between_steps(self, next_due: float) -> None:
+        """Run the collection that is due, if any and if it fits before ``next_due``."""
+        counts, thresholds = gc.get_count(), gc.get_threshold()
+        if not self._was_enabled or thresholds[0] <= 0 or counts[0] <= thresholds[0]:
+            return
+        if (next_due - time.monotonic() < self.slack_s
+                and counts[0] <= GC_OVERDUE * thresholds[0]):
+            return  # no slack now: after a later step
+        gen = next((g for g in (2, 1) if 0 < thresholds[g] < counts[g]), 0)
+        t = time.perf_counter()
+        gc.collect(gen)
+        self.longest_s = max(self.longest_s, time.perf_counter() - t)
+        self.collections += 1
 
 
 def _sleep_until(due: float, spin_s: float) -> None:
@@ -155,18 +220,40 @@ def run_paced(ports: Sequence[BusPort], n_steps: int, dt_s: float, t0_monotonic:
     Step k: wait for the deadline (sleep, then spin the last ``spin_s``); then for each port
     in order: release the fault wrapper's due frames, dispatch what has arrived, step the node,
     send with a ``clock()`` timestamp, and record the lateness (when its sends left, against
-    the deadline) in ``port.stats.lateness_s``.  The monitor and the progress callback run
-    after the last node, in the slack before the next deadline.  A late step is not skipped:
-    the loop catches up on absolute deadlines.  ``stop`` ends the run early.  At the end,
-    held fault frames are released and, after ``settle_s``, every port and the monitor drained.
+    the deadline) in ``port.stats.lateness_s``.  The monitor, the progress callback and any
+    garbage collection (:class:`SlackCollector`) run after the last node, in the slack before
+    the next deadline.  A late step is not skipped: the loop catches up on absolute deadlines.
+    ``stop`` ends the run early.  At the end, held fault frames are released and, after
+    ``settle_s``, every port and the monitor drained.
     """
+    with SlackCollector() as collector:
+        try:
+            done = _paced_steps(ports, n_steps, dt_s, t0_monotonic, monitor, progress, stop,
+                                spin_s, clock, collector)
+        finally:
+            _record_collections(collector)
+    if not done:
+        return
+    for port in ports:  # frames still held by a fault wrapper go out at the end
+        port.release_held()
+    if settle_s > 0.0:  # a kernel bus delivers a little after the send
+        time.sleep(settle_s)
+    for port in (*ports, *([monitor] if monitor is not None else [])):
+        port.drain()  # what the last step sent reaches its receivers
+
+
+def _paced_steps(ports: Sequence[BusPort], n_steps: int, dt_s: float, t0_monotonic: float,
+                 monitor: BusPort | None, progress: Callable[[int, int, int], None] | None,
+                 stop: threading.Event | None, spin_s: float, clock: Callable[[], float],
+                 collector: SlackCollector) -> bool:
+    """The pacing loop of :func:`run_paced`; False if ``stop`` ended it early."""
     work = [(p, p.faults, p.stats.lateness_s, pending_counter(p.bus)) for p in ports]
     mon_pending = pending_counter(monitor.bus) if monitor is not None else None
     every = max(1, n_steps // 200)
     monotonic = time.monotonic
     for k in range(n_steps):
         if stop is not None and stop.is_set():
-            return
+            return False
         due = t0_monotonic + k * dt_s
         _sleep_until(due, spin_s)
         for port, faults, lat, pending in work:
@@ -182,9 +269,15 @@ def run_paced(ports: Sequence[BusPort], n_steps: int, dt_s: float, t0_monotonic:
             monitor.drain()
         if progress is not None and k % every == 0:
             progress(k, n_steps, sum(p.stats.sent for p in ports))
-    for port in ports:  # frames still held by a fault wrapper go out at the end
-        port.release_held()
-    if settle_s > 0.0:  # a kernel bus delivers a little after the send
-        time.sleep(settle_s)
-    for port in (*ports, *([monitor] if monitor is not None else [])):
-        port.drain()  # what the last step sent reaches its receivers
+        collector.between_steps(due + dt_s)
+    return True
+
+
+def _record_collections(collector: SlackCollector) -> None:
+    """The loop's collections: logged, and in the Pacing of an enclosing :func:`pacing`."""
+    log.debug("paced loop: %d garbage collections between steps, longest %.3f ms",
+              collector.collections, collector.longest_s * 1e3)
+    info: Pacing | None = getattr(_current, "pacing", None)
+    if info is not None:
+        info.gc_collections += collector.collections
+        info.gc_longest_ms = max(info.gc_longest_ms, round(collector.longest_s * 1e3, 3))

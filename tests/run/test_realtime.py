@@ -2,8 +2,10 @@
 (in lockstep order, from the calling thread), never early; how it was scheduled is reported.
 Structure only: the timing figures are bench/bench_hil.py's."""
 
+import gc
 import json
 import os
+import sys
 import threading
 import time
 import uuid
@@ -146,3 +148,74 @@ def test_error_frames_go_on_the_wire(tmp_path, interface):
     seen = {role: n["port"]["error_frames"] for role, n in s["nodes"].items() if role != "plant"}
     assert set(seen.values()) == {s["faults"]["injected_totals"]["error_frames"]}, seen
     assert s["nodes"]["plant"]["port"]["error_frames"] == 0  # not its own (no loopback)
+
+
+class Allocator(Recorder):
+    """A Recorder that makes cyclic garbage every step and notes whether the automatic
+    collector was on while it stepped."""
+
+    def __init__(self, name, node_id, log, gc_on):
+        super().__init__(name, node_id, log)
+        self.gc_on = gc_on
+
+    def step(self, k):
+        self.gc_on.append(gc.isenabled())
+        for _ in range(300):  # cycles: they only go with a collection
+            a = []
+            a.append(a)
+        return super().step(k)
+
+
+def test_garbage_is_collected_between_steps_only(tmp_path):
+    """The paced loop turns automatic collection off and runs the due collections after the
+    last node's sends, in the slack; the Pacing of the enclosing block records them."""
+    chan = f"rt-{uuid.uuid4().hex[:8]}"
+    log, gc_on, started = [], [], []
+
+    def where(phase, info):  # who started each collection
+        if phase == "start":
+            started.append(sys._getframe(1).f_code.co_name)
+
+    port = BusPort(Allocator("n0", int(NodeId.PLANT), log, gc_on), InprocBus(chan),
+                   Codec.from_dbc())
+    was = gc.isenabled()
+    gc.callbacks.append(where)
+    try:
+        with pacing(1, fifo=False) as how:
+            started.clear()
+            run_paced([port], 40, 0.004, time.monotonic() + 0.01)
+    finally:
+        gc.callbacks.remove(where)
+        port.bus.shutdown()
+    assert gc_on == [False] * 40  # never on while a node steps
+    assert gc.isenabled() == was  # and back as it was
+    # 12000 objects made: collections, each started between steps (with slack or overdue)
+    assert how.gc_collections >= 2 and started.count("between_steps") == how.gc_collections
+    assert len(started) == how.gc_collections and how.gc_longest_ms > 0.0
+    assert how.gc == "frozen, collected between steps"
+    assert how.describe().endswith("gc frozen, collected between steps")
+    assert how.to_dict()["gc_collections"] == how.gc_collections
+
+
+def test_slack_collector_waits_for_slack_and_respects_gc_left_off():
+    gc.collect()
+    threshold = gc.get_threshold()[0]
+    junk = []
+    with realtime.SlackCollector(slack_s=0.002) as collector:
+        junk.extend([] for _ in range(threshold + 10))  # generation 0 over its threshold
+        collector.between_steps(time.monotonic())  # no slack before the deadline: later
+        assert collector.collections == 0 and not gc.isenabled()
+        collector.between_steps(time.monotonic() + 1.0)  # slack: collected
+        assert collector.collections == 1 and gc.get_count()[0] < threshold
+        junk.extend([] for _ in range(realtime.GC_OVERDUE * threshold + 10))
+        collector.between_steps(time.monotonic())  # long overdue: collected without slack
+        assert collector.collections == 2
+    gc.disable()
+    try:
+        with realtime.SlackCollector() as collector:  # the caller turned it off: stays off
+            junk.extend([] for _ in range(realtime.GC_OVERDUE * threshold + 10))
+            collector.between_steps(time.monotonic() + 1.0)
+            assert collector.collections == 0
+        assert not gc.isenabled()
+    finally:
+        gc.enable()
