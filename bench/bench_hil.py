@@ -14,6 +14,11 @@ Run:  python bench/bench_hil.py [--repeat N] [--duration S] [--rt-duration S] [-
    scheduled instant, p50 / p99 / max, and how the pacing loop was scheduled.  Targets: p99
    < 1 ms, max < 5 ms on an idle machine.  The garbage collections the pacing loop ran between
    steps are counted (none runs inside a step).
+3. The platform's floor, the anchor of 2: the same pacing (sleep to 0.5 ms before each 10-ms
+   deadline, then spin; SCHED_FIFO where permitted; the GC collected and frozen) around a fixed
+   numpy workload and no dphil code, as long as the real-time run.  Whatever lateness this loop
+   shows (a virtual machine whose vCPU the host resumes late, the timer tick) no pacing in dphil
+   can remove.
 """
 
 from __future__ import annotations
@@ -90,6 +95,49 @@ def realtime(duration: float, fifo: bool) -> None:
           f"(target < 5); {load()}")
 
 
+def platform_floor(duration: float, fifo: bool, work: int = 150) -> None:
+    """Part 3: lateness of a paced loop with no dphil code (the anchor of the real-time run)."""
+    import gc
+
+    import numpy as np
+
+    policy = "SCHED_OTHER"
+    if fifo and hasattr(os, "sched_setscheduler"):
+        try:
+            old = os.sched_getscheduler(0), os.sched_getparam(0)
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))
+            policy = "SCHED_FIFO 10"
+        except OSError:
+            old = None
+    gc.collect()
+    gc.freeze()
+    mono, dt, n = time.monotonic, 0.01, round(duration / 0.01)
+    x = np.random.default_rng(0).standard_normal((6, 6))
+    late = np.zeros(n)
+    t0 = mono() + 0.2
+    try:
+        for k in range(n):
+            due = t0 + k * dt
+            left = due - mono() - 0.0005
+            if left > 0:
+                time.sleep(left)
+            while mono() < due:
+                pass
+            y = x
+            for _ in range(work):  # about the work of the paper loop's step
+                y = np.tanh(y @ x) * 0.5
+            late[k] = mono() - due
+    finally:
+        gc.unfreeze()
+        if policy != "SCHED_OTHER" and old is not None:
+            os.sched_setscheduler(0, old[0], old[1])
+    p50, p99, top = np.percentile(late * 1e3, [50, 99, 100])
+    print(f"\nplatform floor: the same pacing, {policy}, fixed numpy work ({work} small "
+          f"products per step), no dphil code, {duration:g} s")
+    print(f"  lateness after the work: p50 {p50:.3f} ms, p99 {p99:.3f} ms, max {top:.3f} ms; "
+          f"{int((late > 0.005).sum())} steps over 5 ms; {load()}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
     ap.add_argument("--repeat", type=int, default=3,
@@ -105,6 +153,7 @@ def main() -> None:
         lockstep(args.duration, args.repeat)
     if args.rt_duration > 0:
         realtime(args.rt_duration, not args.no_fifo)
+        platform_floor(args.rt_duration, not args.no_fifo)
 
 
 if __name__ == "__main__":
