@@ -1,7 +1,7 @@
 """Benchmark: ``dphil busload`` exact on candump logs, against python-can in the same run (not a
 test).
 
-Three figures, each with its anchor measured in the same run:
+Four figures, each with its anchor measured in the same run:
 
 1. speed: a 1,000,000-frame classical log (dphil's IDs and lengths, random payloads), analysed
    with exact stuffing (``analyse_log`` + ``report()``) against python-can's
@@ -10,10 +10,19 @@ Three figures, each with its anchor measured in the same run:
 2. memory: peak resident memory (``VmHWM``) of a fresh process analysing a 10,000,000-frame
    log written to a temporary directory and deleted after, and of the same process after its
    imports only;
-3. distinct IDs: time per frame for logs of the same size with 16 and with 20,000 29-bit IDs.
+3. distinct IDs: time per frame for two logs alike but for the IDs (the same number of frames,
+   all 29-bit IDs with 8 data bytes, so every line has the same length and the same bytes to
+   parse and count): 16 and 20,000 distinct IDs; the analysis and the report (one row per ID
+   and per channel) also on their own;
+4. CAN FD: ``--fd-frames`` FD frames of mixed lengths (every valid length 0..64, 11- and 29-bit
+   IDs, BRS and ESI at random): the exact bit count alone, one frame at a time against the
+   bit-by-bit reference it replaced (``framebits._fd_dynamic_stuff_reference``) and vectorised
+   (``vbits.fd_bits``); and ``dphil busload`` on a candump log of them, against the code
+   before (FD lines through the line parser, stuff bits one bit at a time), all in this run.
 
-    python bench/bench_busload.py [--frames N] [--memory-frames N] [--repeat N]
-                                  [--stuffing exact|worst|none] [--skip-memory]
+    python bench/bench_busload.py [--frames N] [--memory-frames N] [--fd-frames N]
+                                  [--repeat N] [--stuffing exact|worst|none] [--skip-memory]
+                                  [--only speed,memory,ids,fd]
 """
 
 from __future__ import annotations
@@ -24,12 +33,22 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from functools import partial
 from pathlib import Path
+from typing import Any
+from unittest import mock
 
 import can
 import numpy as np
 
-from dphil.busload.meter import analyse_log
+from dphil.busload import vectorised
+from dphil.busload.linecols import Layout, layout
+from dphil.busload.meter import BusLoadMeter, analyse_log
+from dphil.busload.vbits import fd_bits
+from dphil.canbus import framebits
+from dphil.canbus.framebits import FD_LENGTHS, frame_bits
 
 #: (CAN ID, data length) mix: commands, position, feedback, heartbeats, sync/acks.
 MIX = (
@@ -116,7 +135,7 @@ def speed(log: Path, frames: int, repeat: int, stuffing: str) -> None:
 
 _MEMORY = """
 import sys
-from dphil.busload.meter import analyse_log
+from dphil.busload.meter import BusLoadMeter, analyse_log
 
 def hwm():  # peak resident set of this process image, kB (ru_maxrss survives exec on Linux)
     with open("/proc/self/status") as fh:
@@ -149,52 +168,197 @@ def memory(tmp: Path, frames: int) -> None:
 
 def distinct_ids(tmp: Path, frames: int, repeat: int) -> None:
     """Time per frame with 16 and with 20,000 distinct 29-bit IDs, median of ``repeat``; the
-    report (one row per ID and per channel) also on its own."""
+    analysis and the report (one row per ID and per channel) also on their own."""
     logs = {}
     for ids in (16, 20_000):
         logs[ids] = tmp / f"ids{ids}.log"
         write_log(logs[ids], frames, seed=3, ids=ids)
+    sizes = {ids: log.stat().st_size for ids, log in logs.items()}
+    assert sizes[16] == sizes[20_000], sizes  # like with like: same lines, only the IDs differ
     runs: dict[int, list[tuple[float, float]]] = {16: [], 20_000: []}
     for _ in range(repeat):  # alternating, as the speed figures
         for ids, log in logs.items():
             t0 = time.perf_counter()
             meter = analyse_log(log)
             t1 = time.perf_counter()
-            meter.report()
+            report = meter.report()
             runs[ids].append((t1 - t0, time.perf_counter() - t1))
-    per_frame = {}
+            assert report.data["total"]["frames"] == frames and len(report.data["ids"]) == ids
+            del meter, report
+    per_frame, analysis = {}, {}
     for ids, log in logs.items():
         log.unlink()
         total = statistics.median(a + r for a, r in runs[ids])
-        report = statistics.median(r for _, r in runs[ids])
+        analysis[ids] = statistics.median(a for a, _ in runs[ids])
+        report_s = statistics.median(r for _, r in runs[ids])
         per_frame[ids] = total / frames
-        print(f"{ids:>6} distinct 29-bit IDs, {frames:,} frames: {per_frame[ids] * 1e6:.3f} "
-              f"us/frame (median {total:.2f} s of {repeat}: "
-              f"{', '.join(f'{a + r:.2f}' for a, r in runs[ids])}; of it the report "
-              f"{report:.2f} s)")
-    print(f"per frame, 20,000 IDs / 16 IDs: {per_frame[20_000] / per_frame[16]:.2f}")
+        print(f"{ids:>6} distinct 29-bit IDs, {frames:,} frames ({sizes[ids] / 1e6:.0f} MB): "
+              f"{per_frame[ids] * 1e6:.3f} us/frame (median {total:.2f} s of {repeat}: "
+              f"{', '.join(f'{a + r:.2f}' for a, r in runs[ids])}; analysis "
+              f"{analysis[ids]:.3f} s, report {report_s:.3f} s)")
+    print(f"per frame, 20,000 IDs / 16 IDs: {per_frame[20_000] / per_frame[16]:.2f} "
+          f"(analysis alone {analysis[20_000] / analysis[16]:.2f})")
+
+
+# --- CAN FD -----------------------------------------------------------------------------------
+
+FdFrame = tuple[int, bytes, bool, bool, bool]  # ID, data, extended, BRS, ESI
+
+
+def fd_frames(count: int, seed: int = 4) -> list[FdFrame]:
+    """``count`` CAN FD frames: every valid length alike, 11- and 29-bit IDs, BRS and ESI at
+    random, random payloads."""
+    rng = np.random.default_rng(seed)
+    ext = rng.random(count) < 0.5
+    arb = np.where(ext, rng.integers(0, 1 << 29, count), rng.integers(0, 1 << 11, count))
+    lengths = rng.choice(np.array(FD_LENGTHS), count)
+    flags = rng.integers(0, 4, count)
+    payload = rng.integers(0, 256, (count, 64), dtype=np.uint8)
+    return [(int(a), payload[i, :n].tobytes(), bool(e), bool(f & 1), bool(f & 2))
+            for i, (a, n, e, f) in enumerate(zip(arb.tolist(), lengths.tolist(), ext.tolist(),
+                                                 flags.tolist(), strict=True))]
+
+
+def _scalar_bits(frames: list[FdFrame]) -> list[int]:
+    return [frame_bits(a, d, is_extended=e, is_fd=True, bitrate_switch=b, error_state_indicator=s)
+            for a, d, e, b, s in frames]
+
+
+def _vector_bits(frames: list[FdFrame]) -> list[int]:
+    """All frames through ``vbits.fd_bits``, a call per ID format and length."""
+    out = np.zeros(len(frames), dtype=np.int64)
+    groups: dict[tuple[bool, int], list[int]] = {}
+    for i, (_, d, e, _, _) in enumerate(frames):
+        groups.setdefault((e, len(d)), []).append(i)
+    for (ext, n), idx in groups.items():
+        arb = np.array([frames[i][0] for i in idx], dtype=np.int64)
+        data = np.frombuffer(b"".join(frames[i][1] for i in idx), dtype=np.uint8)
+        flags = np.array([(frames[i][3], frames[i][4]) for i in idx], dtype=bool)
+        out[idx] = fd_bits(arb, ext, flags[:, 0], flags[:, 1], data.reshape(len(idx), n))[0]
+    return out.tolist()
+
+
+def write_fd_log(path: Path, frames: list[FdFrame]) -> None:
+    """The frames as a candump -L log, 0.5 ms apart (``ID##<flags><data>``)."""
+    with path.open("w") as fh:
+        for k, (a, d, e, b, s) in enumerate(frames):
+            ident = f"{a:08X}" if e else f"{a:03X}"
+            fh.write(f"({1_700_000_000 + k * 0.0005:.6f}) can0 {ident}##{b | s << 1:X}"
+                     f"{d.hex().upper()}\n")
+
+
+def _classical_layouts_only(line: bytes) -> Layout | None:
+    lay = layout(line)
+    return None if lay is not None and lay.flags is not None else lay
+
+
+def _old_fd_len2dlc(length: int) -> int:
+    for code, valid in enumerate(FD_LENGTHS):
+        if length <= valid:
+            return code
+    raise ValueError(f"CAN FD data length {length} exceeds 64 bytes")
+
+
+def _old_meter_fd_bits(meter: BusLoadMeter, msg: can.Message) -> tuple[int, float]:
+    """``BusLoadMeter.fd_bits`` as it was: the frame's bits, then its phases on their own."""
+    bits = framebits.message_bits(msg, meter.stuffing)
+    if meter.data_bitrate is None or not msg.bitrate_switch:
+        return bits, 0.0
+    _, data_bits = framebits.fd_phase_bits(
+        int(msg.arbitration_id), bytes(msg.data or b""), is_extended=bool(msg.is_extended_id),
+        error_state_indicator=bool(msg.error_state_indicator), stuffing=meter.stuffing)
+    return bits, data_bits * (1.0 - meter.bitrate / meter.data_bitrate)
+
+
+@contextmanager
+def _fd_before() -> Iterator[None]:
+    """The code before, in this process: CAN FD lines to the line parser (the vectorised reader
+    took classical lines only), stuff bits counted one bit at a time, the DLC by a search, and
+    a BRS frame's phases counted apart from its bits."""
+    with mock.patch.object(framebits, "_fd_dynamic_stuff", framebits._fd_dynamic_stuff_reference), \
+            mock.patch.object(framebits, "fd_len2dlc", _old_fd_len2dlc), \
+            mock.patch.object(BusLoadMeter, "fd_bits", _old_meter_fd_bits), \
+            mock.patch.object(vectorised, "layout", _classical_layouts_only):
+        yield
+
+
+def _alternate(repeat: int, **fns: Callable[[], object]) -> dict[str, float]:
+    """Median seconds of each function, the functions run in turn ``repeat`` times."""
+    times: dict[str, list[float]] = {name: [] for name in fns}
+    for _ in range(repeat):
+        for name, fn in fns.items():
+            times[name].append(_time(fn))
+    return {name: statistics.median(t) for name, t in times.items()}
+
+
+def fd(tmp: Path, count: int, repeat: int) -> None:
+    """CAN FD: bits alone (reference, tables, vectorised) and ``dphil busload`` (before, now)."""
+    frames = fd_frames(count)
+    with _fd_before():
+        want = _scalar_bits(frames)
+    assert _scalar_bits(frames) == want and _vector_bits(frames) == want
+    repeat = max(1, min(repeat, 3))  # the reference takes seconds a run
+    t = _alternate(repeat, ref=partial(_fd_before_call, _scalar_bits, frames),
+                   now=partial(_scalar_bits, frames), vec=partial(_vector_bits, frames))
+    print(f"CAN FD bits, {count:,} frames of mixed lengths (median of {repeat}): bit-by-bit "
+          f"reference {count / t['ref']:,.0f} frames/s, stuffing tables {count / t['now']:,.0f} "
+          f"frames/s ({t['ref'] / t['now']:.1f}x), vectorised {count / t['vec']:,.0f} frames/s "
+          f"({t['ref'] / t['vec']:.0f}x)")
+    log = tmp / "fd.log"
+    write_fd_log(log, frames)
+    variants: list[dict[str, Any]] = [{}, {"bitrate": 500_000, "data_bitrate": 2_000_000}]
+    for kwargs in variants:
+        with _fd_before():
+            before = analyse_log(log, **kwargs).report().data
+        assert analyse_log(log, **kwargs).report().data == before
+        t = _alternate(repeat, before=partial(_fd_before_call, _busload, log, kwargs),
+                       now=partial(_busload, log, kwargs))
+        label = "with --data-bitrate 2M" if kwargs else "all bits nominal"
+        print(f"dphil busload, CAN FD log of {count:,} frames, {label} (median of {repeat}): "
+              f"before {count / t['before']:,.0f} frames/s, now {count / t['now']:,.0f} frames/s "
+              f"({t['before'] / t['now']:.1f}x)")
+    log.unlink()
+
+
+def _busload(log: Path, kwargs: dict[str, Any]) -> None:
+    analyse_log(log, **kwargs).report()
+
+
+def _fd_before_call(fn: Callable[..., object], *args: object) -> object:
+    with _fd_before():
+        return fn(*args)
 
 
 def main() -> int:
-    """Run the three benchmarks and print their figures."""
+    """Run the benchmarks and print their figures."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--frames", type=int, default=1_000_000)
     parser.add_argument("--memory-frames", type=int, default=10_000_000)
+    parser.add_argument("--fd-frames", type=int, default=100_000)
     parser.add_argument("--repeat", type=int, default=5)
     parser.add_argument("--stuffing", default="exact", choices=["exact", "worst", "none"])
     parser.add_argument("--skip-memory", action="store_true")
+    parser.add_argument("--only", default="speed,memory,ids,fd",
+                        help="comma-separated subset of speed, memory, ids, fd")
     args = parser.parse_args()
+    only = set(args.only.split(","))
+    if args.skip_memory:
+        only.discard("memory")
     with tempfile.TemporaryDirectory() as name:
         tmp = Path(name)
-        log = tmp / "bench.log"
-        t0 = time.perf_counter()
-        write_log(log, args.frames)
-        print(f"generated {args.frames:,} frames in {time.perf_counter() - t0:.1f} s ({log})")
-        speed(log, args.frames, args.repeat, args.stuffing)
-        log.unlink()
-        if not args.skip_memory:
+        if "speed" in only:
+            log = tmp / "bench.log"
+            t0 = time.perf_counter()
+            write_log(log, args.frames)
+            print(f"generated {args.frames:,} frames in {time.perf_counter() - t0:.1f} s ({log})")
+            speed(log, args.frames, args.repeat, args.stuffing)
+            log.unlink()
+        if "memory" in only:
             memory(tmp, args.memory_frames)
-        distinct_ids(tmp, args.frames, args.repeat)
+        if "ids" in only:
+            distinct_ids(tmp, args.frames, args.repeat)
+        if "fd" in only:
+            fd(tmp, args.fd_frames, args.repeat)
     return 0
 
 

@@ -174,14 +174,13 @@ class BusLoadMeter(can.Listener):
 
     def fd_bits(self, msg: can.Message) -> tuple[int, float]:
         """(bits, bus time saved in nominal bit times by a faster data phase) of an FD frame."""
-        bits = message_bits(msg, self.stuffing)
         if self.data_bitrate is None or not msg.bitrate_switch:
-            return bits, 0.0
-        _, data_bits = fd_phase_bits(int(msg.arbitration_id), bytes(msg.data or b""),
-                                     is_extended=bool(msg.is_extended_id),
-                                     error_state_indicator=bool(msg.error_state_indicator),
-                                     stuffing=self.stuffing)
-        return bits, data_bits * (1.0 - self.bitrate / self.data_bitrate)
+            return message_bits(msg, self.stuffing), 0.0
+        nominal, data_bits = fd_phase_bits(int(msg.arbitration_id), bytes(msg.data or b""),
+                                           is_extended=bool(msg.is_extended_id),
+                                           error_state_indicator=bool(msg.error_state_indicator),
+                                           stuffing=self.stuffing)  # adding up to the bits
+        return nominal + data_bits, data_bits * (1.0 - self.bitrate / self.data_bitrate)
 
     def add_frames(self, ts: np.ndarray, keys: np.ndarray, bits: np.ndarray,
                    saving: np.ndarray | None = None) -> None:
@@ -311,8 +310,7 @@ class BusLoadMeter(can.Listener):
         """Compute all figures from what has been accounted so far."""
         with self._lock:  # the rows read the ID registry, which a Listener may be adding to
             state = self._finished()
-            fig = Figures(state, self._keys.infos, self._keys.channel_keys, self.bitrate,
-                          self.windows)
+            fig = Figures(state, self._keys, self.bitrate, self.windows)
             ids, channels, intervals = fig.rows()
         data: ReportData = {
             "bitrate": self.bitrate,

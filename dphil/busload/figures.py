@@ -16,18 +16,26 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from dphil.busload.names import IdInfo, raw_name
 from dphil.busload.results import ChannelRow, IdRow, IntervalStats, PeakWindow, Timeline, Totals
+from dphil.busload.rows import (
+    Columns,
+    add_command_figures,
+    id_rows,
+    interval_columns,
+    peak_dicts,
+    pick,
+    single_id_channels,
+)
 from dphil.busload.stream import MAX_TIMELINE_BINS
 from dphil.canbus.framebits import Stuffing
-from dphil.protocol.messages import CHANNELS
 
 if TYPE_CHECKING:
     from dphil.busload.groups import GroupStats
+    from dphil.busload.keys import KeyRegistry
     from dphil.busload.stream import StreamState
 
-__all__ = ["FD_MODEL", "FD_MODEL_BRS", "MAX_TIMELINE_BINS", "Figures", "KeyInfo",
-           "interval_stats", "stuffing_model", "wkey"]
+__all__ = ["FD_MODEL", "FD_MODEL_BRS", "MAX_TIMELINE_BINS", "Figures", "interval_stats",
+           "stuffing_model", "wkey"]
 
 FD_MODEL = (
     "CAN FD: ISO 11898-1:2015 frame, header 22/41 bits, CRC field with fixed stuff bits (28 bits "
@@ -40,9 +48,6 @@ FD_MODEL_BRS = (
     "ESI, DLC, data, the CRC field and their stuff bits at the data bitrate, the rest at the "
     "nominal one (loads are bus time; bits are bits)"
 )
-
-#: (arbitration ID, extended, what the DBC says) of each accounted key, in first-seen order
-KeyInfo = tuple[int, bool, IdInfo]
 
 
 def wkey(window: float) -> str:
@@ -89,11 +94,10 @@ def _no_cyclic_gc() -> Iterator[None]:
 class Figures:
     """Every figure of the report from a finished :class:`~dphil.busload.stream.StreamState`."""
 
-    def __init__(self, state: StreamState, infos: list[KeyInfo], channel_keys: list[list[int]],
-                 bitrate: float, windows: tuple[float, ...]) -> None:
+    def __init__(self, state: StreamState, reg: KeyRegistry, bitrate: float,
+                 windows: tuple[float, ...]) -> None:
         self.state = state
-        self.infos = infos
-        self.channel_keys = channel_keys
+        self.reg = reg  # the IDs: names, channels, key values
         self.bitrate = bitrate
         self.windows = windows
         self.n = int(state.key_frames.sum())
@@ -147,25 +151,24 @@ class Figures:
     # --- per ID and per channel -------------------------------------------------------------
 
     def _columns(self, stats: GroupStats, rows: np.ndarray, frames: np.ndarray,
-                 busy: np.ndarray) -> dict[str, list]:
+                 busy: np.ndarray) -> Columns:
         """The figures of groups ``rows`` of ``stats`` as lists (the same float operations as
-        :meth:`rate`, :meth:`load`, :func:`_running_stats`, element by element)."""
+        :meth:`rate`, :meth:`load`, :func:`interval_stats`, element by element)."""
         n = stats.gap_n[rows]
-        some = n > 0
         with np.errstate(divide="ignore", invalid="ignore"):
             mean = stats.gap_sum[rows] / n
             jitter = np.sqrt(np.maximum(stats.gap_m2[rows], 0.0) / n)
         lo, hi = stats.gap_min[rows], stats.gap_max[rows]
-        cols: dict[str, list] = {
+        peak = 100.0 * stats.peak[rows] / (self.bitrate * np.array(self.windows))
+        peaks, first = peak_dicts([wkey(w) for w in self.windows], peak)
+        cols: Columns = {
             "rate": (frames / self.duration).tolist() if self.duration > 0 else [None] * len(rows),
             "load": ((100.0 * busy) / (self.bitrate * self.duration)).tolist()
             if self.duration > 0 else [None] * len(rows),
-            "peak": (100.0 * stats.peak[rows] / (self.bitrate * np.array(self.windows))).tolist(),
+            "peak": peaks,
+            "peak_first": first,
         }
-        for name, values in (("min", lo), ("mean", mean), ("max", hi), ("jitter_s", jitter),
-                             ("jitter_pp_s", hi - lo)):
-            cols[name] = [v if ok else None for v, ok in zip(values.tolist(), some.tolist(),
-                                                             strict=True)]
+        interval_columns(cols, n > 0, (lo, mean, hi, jitter, hi - lo))
         return cols
 
     def rows(self) -> tuple[list[IdRow], list[ChannelRow], dict[str, np.ndarray]]:
@@ -175,105 +178,65 @@ class Figures:
             return self._rows()
 
     def _rows(self) -> tuple[list[IdRow], list[ChannelRow], dict[str, np.ndarray]]:
-        k = np.arange(len(self.infos))
-        frames = self.state.key_frames[k]
-        busy = self.state.key_bits[k].astype(np.float64) if self.exact_busy else self.busy[k]
-        ids = self._id_rows(frames, self._columns(self.state.keys, k, frames, busy))
-        channels = self._channel_rows(ids)
-        arb_ids = [info[0] for info in self.infos]
-        lowest = [arb_ids[keys[0]] if len(keys) == 1 else min(arb_ids[k] for k in keys)
-                  for keys in self.channel_keys]
-        channels = [channels[i] for i in np.argsort(lowest, kind="stable").tolist()]
+        reg, state = self.reg, self.state
+        values = reg.array()
+        arb, ext = values & 0x7FFFFFFF, values >> 31
+        by_id = np.lexsort((arb, ext))  # the keys of the ID rows: by (extended, ID)
+        frames = state.key_frames[by_id]
+        busy = state.key_bits[by_id].astype(np.float64) if self.exact_busy else self.busy[by_id]
+        cols = self._columns(state.keys, by_id, frames, busy)
+        hexes = pick(reg.id_hex, by_id)  # without a DBC names and channels are these too
+        names = hexes if reg.name == reg.id_hex else pick(reg.name, by_id)
+        cols.update(arb=arb[by_id].tolist(), ext=ext[by_id].astype(bool).tolist(),
+                    frames=frames.tolist(), bits=state.key_bits[by_id].tolist(), id_hex=hexes,
+                    name=names,
+                    channel=names if reg.channel == reg.name else pick(reg.channel, by_id),
+                    sim=pick(reg.sim, by_id) if any(reg.sim) else [False] * len(by_id))
+        ids = id_rows(reg, by_id, cols)
+        row_of = np.empty(len(by_id), dtype=np.intp)  # key -> its row
+        row_of[by_id] = np.arange(len(by_id))
+        channels = self._channel_rows(ids, cols, row_of, arb)
         intervals = {}
-        if self.state.samples.enabled:
-            intervals = {self.infos[keys[0]][2].channel: self.state.samples.get(c)
-                         for c, keys in enumerate(self.channel_keys)}
-        ext = [info[1] for info in self.infos]
-        ids = [ids[i] for i in np.lexsort((arb_ids, ext)).tolist()]  # by (extended, ID)
+        if state.samples.enabled:
+            intervals = {reg.channel[first]: state.samples.get(c)
+                         for c, first in enumerate(reg.channel_first)}
         return ids, channels, intervals
 
-    def _id_rows(self, frames: np.ndarray, cols: dict[str, list]) -> list[IdRow]:
-        names = [wkey(w) for w in self.windows]
-        first = names[0]
-        rows: list[IdRow] = []
-        append = rows.append
-        for (arb, ext, info), n, bits, rate, load, peaks, lo, mean, hi, jit, pp in zip(
-                self.infos, frames.tolist(), self.state.key_bits[: len(frames)].tolist(),
-                cols["rate"], cols["load"], cols["peak"], cols["min"], cols["mean"],
-                cols["max"], cols["jitter_s"], cols["jitter_pp_s"], strict=True):
-            peak = dict(zip(names, peaks, strict=True))
-            row: IdRow = {
-                "arbitration_id": arb,
-                "id_hex": raw_name(arb, ext),
-                "extended": ext,
-                "name": info.name,
-                "channel": info.channel,
-                "sim_only": info.sim_only,
-                "frames": n,
-                "bits": bits,
-                "frames_per_s": rate,
-                "load_pct": load,
-                "peak": peak,
-                "interval_s": {"min": lo, "mean": mean, "max": hi, "jitter_s": jit,
-                               "jitter_pp_s": pp},
-                "peak_load_pct": peak[first],
-            }
-            if info.channel in CHANNELS:
-                row["TC"] = n
-                row["TTI_min_s"] = lo
-                row["TTI_max_s"] = hi
-            append(row)
-        return rows
-
-    def _channel_rows(self, ids: list[IdRow]) -> list[ChannelRow]:
-        """The ID rows (in first-seen order) together per logical channel: a channel of one
-        ID has that ID's figures, a channel of several its own running figures."""
-        multi = [c for c in range(len(self.channel_keys)) if self.state.chan_multi[c]]
-        cols = None
+    def _channel_rows(self, ids: list[IdRow], cols: Columns, row_of: np.ndarray,
+                      arb: np.ndarray) -> list[ChannelRow]:
+        """One row per logical channel, by lowest ID: a channel of one ID has that ID's
+        figures, a channel of several its own running figures."""
+        reg = self.reg
+        lowest = np.full(len(reg.channel_first), np.iinfo(np.int64).max)
+        np.minimum.at(lowest, self.state.key_chan[: len(arb)], arb)  # each channel's lowest ID
+        by_chan = np.argsort(lowest, kind="stable")  # the channels of the rows
+        firsts = np.asarray(reg.channel_first, dtype=np.intp)
+        out = single_id_channels(cols, row_of[firsts[by_chan]])
+        multi = np.flatnonzero(self.state.chan_multi[by_chan]).tolist()
         if multi:
-            rows = np.array(multi)
-            frames = np.array([sum(ids[k]["frames"] for k in self.channel_keys[c]) for c in multi])
-            busy = np.array([self._busy(self.channel_keys[c]) for c in multi])
-            cols = self._columns(self.state.chans, rows, frames, busy)
-        where = {c: i for i, c in enumerate(multi)}
-        out: list[ChannelRow] = []
-        for c, keys in enumerate(self.channel_keys):
-            ch: ChannelRow
-            if c not in where:
-                row = ids[keys[0]]
-                ch = {  # the figures of its one ID (the dicts shared, read-only)
-                    "channel": row["channel"], "ids": [row["arbitration_id"]],
-                    "frames": row["frames"], "bits": row["bits"], "sim_only": row["sim_only"],
-                    "frames_per_s": row["frames_per_s"], "load_pct": row["load_pct"],
-                    "peak": row["peak"], "peak_load_pct": row["peak_load_pct"],
-                    "interval_s": row["interval_s"],
-                }
-            else:
-                assert cols is not None
-                ch = self._many_ids_channel(keys, ids, cols, where[c])
-            if ch["channel"] in CHANNELS:
-                ch["TC"] = ch["frames"]
-                ch["TTI_min_s"] = ch["interval_s"]["min"]
-                ch["TTI_max_s"] = ch["interval_s"]["max"]
-            out.append(ch)
+            chans = by_chan[multi]
+            members = [[ids[row_of[k]] for k in reg.members(c)] for c in chans.tolist()]
+            frames = np.array([sum(row["frames"] for row in rows) for rows in members])
+            busy = np.array([self._busy(reg.members(c)) for c in chans.tolist()])
+            chan_cols = self._columns(self.state.chans, chans, frames, busy)
+            for i, (j, rows) in enumerate(zip(multi, members, strict=True)):
+                out[j] = self._many_ids_channel(rows, chan_cols, i)
+        add_command_figures(reg, out, by_chan)
         return out
 
-    def _many_ids_channel(self, keys: list[int], ids: list[IdRow], cols: dict[str, list],
-                          i: int) -> ChannelRow:
-        peak = dict(zip([wkey(w) for w in self.windows], cols["peak"][i], strict=True))
+    def _many_ids_channel(self, rows: list[IdRow], cols: Columns, i: int) -> ChannelRow:
+        """The row of a channel of several IDs (``rows``: theirs, in first-seen order)."""
         return {
-            "channel": ids[keys[0]]["channel"],
-            "ids": [ids[k]["arbitration_id"] for k in keys],
-            "frames": sum(ids[k]["frames"] for k in keys),
-            "bits": sum(ids[k]["bits"] for k in keys),
-            "sim_only": all(ids[k]["sim_only"] for k in keys),
+            "channel": rows[0]["channel"],
+            "ids": [row["arbitration_id"] for row in rows],
+            "frames": sum(row["frames"] for row in rows),
+            "bits": sum(row["bits"] for row in rows),
+            "sim_only": all(row["sim_only"] for row in rows),
             "frames_per_s": cols["rate"][i],
             "load_pct": cols["load"][i],
-            "peak": peak,
-            "peak_load_pct": peak[wkey(self.windows[0])],
-            "interval_s": {"min": cols["min"][i], "mean": cols["mean"][i], "max": cols["max"][i],
-                           "jitter_s": cols["jitter_s"][i],
-                           "jitter_pp_s": cols["jitter_pp_s"][i]},
+            "peak": cols["peak"][i],
+            "peak_load_pct": cols["peak_first"][i],
+            "interval_s": cols["interval"][i],
         }
 
     # --- load over time ---------------------------------------------------------------------

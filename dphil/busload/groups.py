@@ -23,20 +23,24 @@ import copy
 
 import numpy as np
 
+from dphil.busload.runs import Runs
+
 
 class Block:
     """One block: timestamps in order, each frame's group, busy bit times, and where the frames
     not seen before start (those before are the previous block's tail, already counted)."""
 
-    __slots__ = ("complete", "ends", "fresh", "n", "ts", "u")
+    __slots__ = ("cuts", "ends", "fresh", "n", "ts", "u")
 
     def __init__(self, ts: np.ndarray, u: np.ndarray, fresh: int, windows: tuple[float, ...],
                  final: bool) -> None:
         self.ts, self.u, self.fresh, self.n = ts, u, fresh, len(ts)
         #: per window: rank of each window's end (first frame at or after t_i + w)
         self.ends = [np.searchsorted(ts, ts + w, side="left") for w in windows]
-        #: per window: the windows that end inside the block (all of them in the last block)
-        self.complete = [np.ones(self.n, dtype=bool) if final else e < self.n for e in self.ends]
+        #: per window: the windows that end inside the block are those of the frames before
+        #: this one (the ends only grow; all of them in the last block)
+        self.cuts = [self.n if final else int(np.searchsorted(e, self.n, side="left"))
+                     for e in self.ends]
 
 
 class GroupStats:
@@ -87,55 +91,67 @@ class GroupStats:
         if len(order) == 0:
             return
         g = groups[sub]
-        starts = np.flatnonzero(np.concatenate(([True], g[1:] != g[:-1])))
-        present = g[starts]
-        self._gaps(block, order, g, starts, present, gaps_out)
-        self._peaks(block, order, g, starts, present)
+        runs = Runs(g)
+        present = g[runs.starts]
+        self._gaps(block, order, g, runs, present, gaps_out)
+        self._peaks(block, order, g, runs, present)
 
-    def _gaps(self, block: Block, order: np.ndarray, g: np.ndarray, starts: np.ndarray,
+    def _gaps(self, block: Block, order: np.ndarray, g: np.ndarray, runs: Runs,
               present: np.ndarray, gaps_out: list[np.ndarray] | None) -> None:
         t = block.ts[order]
+        starts = runs.starts
         d = np.empty(len(t))
         d[1:] = t[1:] - t[:-1]
         d[starts] = t[starts] - self.last_ts[present]  # NaN where the group had no frame yet
         valid = (order >= block.fresh) & ~np.isnan(d)
-        lasts = np.concatenate((starts[1:], [len(t)])) - 1
-        self.last_ts[present] = t[lasts]
-        if not valid.any():
+        self.last_ts[present] = t[runs.lasts]
+        bad = np.flatnonzero(~valid)  # few: the tail's frames, each group's first frame ever
+        if len(bad) == len(d):
             return
-        count = np.add.reduceat(valid.astype(np.int64), starts)
-        total = np.add.reduceat(np.where(valid, d, 0.0), starts)
-        lo = np.minimum.reduceat(np.where(valid, d, np.inf), starts)
-        hi = np.maximum.reduceat(np.where(valid, d, -np.inf), starts)
+        count = runs.count_except(bad)
+        total = runs.sum(_filled(d, bad, 0.0))
+        lo = runs.min(_filled(d, bad, np.inf))
+        hi = runs.max(_filled(d, bad, -np.inf))
         some = count > 0
         mean_b = np.divide(total, count, out=np.zeros(len(count)), where=some)
-        span = np.diff(np.concatenate((starts, [len(t)])))
-        dev = np.where(valid, d - np.repeat(mean_b, span), 0.0)
-        m2_b = np.add.reduceat(dev * dev, starts)
-        k = present[some]
-        n_a, n_b = self.gap_n[k], count[some]
-        n = n_a + n_b
-        mean_a = np.divide(self.gap_sum[k], n_a, out=np.zeros(len(k)), where=n_a > 0)
-        delta = mean_b[some] - mean_a
-        self.gap_m2[k] += m2_b[some] + delta * delta * (n_a * n_b / n)
-        self.gap_n[k] = n
-        self.gap_sum[k] += total[some]
-        self.gap_min[k] = np.minimum(self.gap_min[k], lo[some])
-        self.gap_max[k] = np.maximum(self.gap_max[k], hi[some])
+        dev = d - runs.expand(mean_b)
+        dev[bad] = 0.0
+        m2_b = runs.sum(dev * dev)
+        if not some.all():
+            present, count, total, lo, hi = (a[some] for a in (present, count, total, lo, hi))
+            mean_b, m2_b = mean_b[some], m2_b[some]
+        n_a = self.gap_n[present]
+        n = n_a + count
+        mean_a = np.divide(self.gap_sum[present], n_a, out=np.zeros(len(present)), where=n_a > 0)
+        delta = mean_b - mean_a
+        self.gap_m2[present] += m2_b + delta * delta * (n_a * count / n)
+        self.gap_n[present] = n
+        self.gap_sum[present] += total
+        self.gap_min[present] = np.minimum(self.gap_min[present], lo)
+        self.gap_max[present] = np.maximum(self.gap_max[present], hi)
         if gaps_out is not None:
             gaps_out.append(d[valid])
             gaps_out.append(g[valid])
 
-    def _peaks(self, block: Block, order: np.ndarray, g: np.ndarray, starts: np.ndarray,
+    def _peaks(self, block: Block, order: np.ndarray, g: np.ndarray, runs: Runs,
                present: np.ndarray) -> None:
         stride = block.n + 1
         ranks = g.astype(np.int64) * stride + order  # sorted: by group, then by time
         cum = np.concatenate(([0], np.cumsum(block.u[order])))
-        for wi, (ends, complete) in enumerate(zip(block.ends, block.complete, strict=True)):
+        for wi, (ends, cut) in enumerate(zip(block.ends, block.cuts, strict=True)):
             end = np.searchsorted(ranks, g.astype(np.int64) * stride + ends[order])
-            window = np.where(complete[order], cum[end] - cum[:-1], 0)
-            best = np.maximum.reduceat(window, starts)
+            window = cum[end] - cum[:-1]
+            if cut < block.n:  # windows that end beyond the block count 0 (done again later)
+                window[order >= cut] = 0
+            best = runs.max(window)
             self.peak[present, wi] = np.maximum(self.peak[present, wi], best)
+
+
+def _filled(x: np.ndarray, at: np.ndarray, value: float) -> np.ndarray:
+    """A copy of ``x`` with ``value`` at the positions ``at`` (``np.where`` for a few)."""
+    out = x.copy()
+    out[at] = value
+    return out
 
 
 def _narrow(groups: np.ndarray) -> np.ndarray:
@@ -154,12 +170,14 @@ def flat_peak(block: Block, positions: np.ndarray | None, best: np.ndarray,
     if len(u) == 0:
         return
     cum = np.concatenate(([0], np.cumsum(u)))
-    for wi, (ends, complete) in enumerate(zip(block.ends, block.complete, strict=True)):
+    for wi, (ends, cut) in enumerate(zip(block.ends, block.cuts, strict=True)):
         if positions is None:
-            end, ok = ends, complete
+            end = ends
         else:
-            end, ok = np.searchsorted(positions, ends[positions]), complete[positions]
-        window = np.where(ok, cum[end] - cum[:-1], -1)
+            end = np.searchsorted(positions, ends[positions])
+            cut = int(np.searchsorted(positions, cut))  # positions in time order
+        window = cum[end] - cum[:-1]
+        window[cut:] = -1  # windows that end beyond the block
         i = int(np.argmax(window))
         if window[i] > best[wi]:
             best[wi] = window[i]

@@ -2,9 +2,13 @@
 
 Why: the running statistics are arrays indexed by ID; a chunk of 64k frames must be mapped to
 indices without a Python loop over its frames (11-bit IDs through a 2048-entry table, 29-bit
-IDs through a hash table, and a search in the sorted known IDs where two share a slot), and a
-new ID must be registered once, in the order it first appears, because the report lists a
-channel's IDs in that order.
+IDs through :class:`~dphil.busload.keytable.KeyTable`), and a new ID must be registered once,
+in the order it first appears, because the report lists a channel's IDs in that order.
+
+The registry keeps its IDs as columns (key values, raw names, message names, channel names,
+sim-only flags: one list each), not one object per ID, and registers a batch of new IDs that
+each start a channel of their own (every ID without a DBC entry) with a few list and array
+operations: a log of 20,000 distinct IDs costs milliseconds here, not a Python loop per ID.
 """
 
 from __future__ import annotations
@@ -13,19 +17,14 @@ from collections.abc import Callable
 
 import numpy as np
 
-from dphil.busload.figures import KeyInfo
-from dphil.busload.names import Names
+from dphil.busload.keytable import KeyTable
+from dphil.busload.names import Names, raw_name, raw_names
 
 _STD_IDS = 0x800
+_FEW = 16  # fewer new keys than this are named one by one
 
 #: called with (channel, simulation only, the channel's first key or None) of each new key
 OnNewKeys = Callable[[list[int], list[bool], list[int | None]], None]
-
-
-def _slots(values: np.ndarray, shift: int) -> np.ndarray:
-    """Hash table slots of key values: Fibonacci hashing (the top bits of value x 2**64/phi)."""
-    mixed = values.astype(np.uint64) * np.uint64(0x9E3779B97F4A7C15)  # wraps modulo 2**64
-    return (mixed >> np.uint64(shift)).astype(np.intp)
 
 
 class KeyRegistry:
@@ -34,46 +33,149 @@ class KeyRegistry:
     def __init__(self, names: Names, on_new: OnNewKeys) -> None:
         self.names = names
         self.on_new = on_new
-        self.index: dict[int, int] = {}  # key value -> index
         self.values: list[int] = []
-        self.infos: list[KeyInfo] = []
-        self.channel_keys: list[list[int]] = []  # per channel, its keys in first-seen order
-        self._channels: dict[str, int] = {}  # channel name -> index
-        self._sorted: tuple[np.ndarray, np.ndarray] | None = None  # key values, indices
-        self._hash: tuple[np.ndarray, np.ndarray, int] | None = None  # keys, indices, shift
+        #: per key, in index order: its raw name (0x123), message name, channel name, sim-only
+        self.id_hex: list[str] = []
+        self.name: list[str] = []
+        self.channel: list[str] = []
+        self.sim: list[bool] = []
+        #: per channel, in channel order: its first key (its other keys: :meth:`members`)
+        self.channel_first: list[int] = []
+        self._more: dict[int, list[int]] = {}  # channel -> all its keys, if more than one
+        self._numbers: dict[str, int] = {}  # channel name -> channel (of the first _numbered)
+        self._numbered = 0
+        self._index: dict[int, int] = {}  # key value -> index (of the first _indexed keys)
+        self._indexed = 0
+        self._array = np.zeros(0, dtype=np.int64)  # the values (a prefix), capacity doubling
+        self._in_array = 0
+        self._table = KeyTable()
         self._std = np.full(_STD_IDS, -1, dtype=np.int64)  # 11-bit ID -> index
+
+    # --- the columns ------------------------------------------------------------------------
+
+    @property
+    def index(self) -> dict[int, int]:
+        """Key value -> index (brought up to date when asked: the chunk path never needs it)."""
+        if self._indexed != len(self.values):
+            new = self.values[self._indexed :]
+            self._index.update(zip(new, range(self._indexed, len(self.values)), strict=True))
+            self._indexed = len(self.values)
+        return self._index
+
+    @property
+    def channel_numbers(self) -> dict[str, int]:
+        """Channel name -> channel number (brought up to date when asked)."""
+        if self._numbered != len(self.channel_first):
+            names = [self.channel[k] for k in self.channel_first[self._numbered :]]
+            self._numbers.update(zip(names, range(self._numbered, len(self.channel_first)),
+                                     strict=True))
+            self._numbered = len(self.channel_first)
+        return self._numbers
+
+    def channel_of(self, name: str) -> int | None:
+        """The number of the channel called ``name``, None if there is none."""
+        if not self.names.infos and not name.startswith("0x"):
+            return None  # without a DBC every channel is named after its one ID
+        return self.channel_numbers.get(name)
+
+    def members(self, channel: int) -> list[int]:
+        """The keys of a channel, in first-seen order."""
+        return self._more.get(channel) or [self.channel_first[channel]]
+
+    @property
+    def channel_keys(self) -> list[list[int]]:
+        """Per channel, its keys in first-seen order."""
+        return [self.members(c) for c in range(len(self.channel_first))]
+
+    def array(self) -> np.ndarray:
+        """The key values in index order (int64; a view, do not modify)."""
+        n, have = len(self.values), self._in_array
+        if n != have:
+            if n > len(self._array):
+                grown = np.zeros(max(n, 2 * len(self._array), 16), dtype=np.int64)
+                grown[:have] = self._array[:have]
+                self._array = grown
+            self._array[have:n] = self.values[have:]
+            self._in_array = n
+        return self._array[:n]
+
+    def values_of(self, indices: np.ndarray) -> np.ndarray:
+        """Key values of indices."""
+        return self.array()[indices]
+
+    # --- registering ------------------------------------------------------------------------
 
     def one(self, key: int) -> int:
         """The index of one key value (registered if new)."""
-        idx = self.index.get(key)
+        index = self.index
+        idx = index.get(key)
         if idx is None:
-            idx = self.register([key])
+            idx = index[key] = self.register([key])
+            self._indexed = len(self.values)
         return idx
 
     def register(self, keys: list[int]) -> int:
-        """Register new key values (in this order); returns the index of the first."""
-        first_index = len(self.values)
-        chans, sims, firsts = [], [], []
-        for key in keys:
-            idx = self.index[key] = len(self.values)
-            self.values.append(key)
-            arb, ext = key & 0x7FFFFFFF, bool(key >> 31)
-            info = self.names.info(arb, ext)
-            self.infos.append((arb, ext, info))
-            chan = self._channels.get(info.channel)
+        """Register new key values (in this order); returns the index of the first.
+
+        Each key's channel is its DBC channel, or its raw name; a channel is numbered when its
+        first key comes.
+        """
+        first = len(self.values)
+        if len(keys) < _FEW:
+            hexes = [raw_name(key & 0x7FFFFFFF, bool(key >> 31)) for key in keys]
+        else:
+            hexes = raw_names(np.array(keys, dtype=np.int64))
+        if self.names.infos:
+            get = self.names.infos.get
+            found = [get((key & 0x7FFFFFFF, bool(key >> 31))) for key in keys]
+            names = [h if f is None else f.name for h, f in zip(hexes, found, strict=True)]
+            chans = [h if f is None else f.channel for h, f in zip(hexes, found, strict=True)]
+            sims = [False if f is None else f.sim_only for f in found]
+        else:
+            names, chans, sims = hexes, hexes, [False] * len(keys)
+        self.values += keys
+        self.id_hex += hexes
+        self.name += names
+        self.sim += sims
+        numbers, firsts = self._channels(chans, first)
+        self.channel += chans
+        if len(keys) < _FEW:
+            for key, idx in zip(keys, range(first, first + len(keys)), strict=True):
+                if key < _STD_IDS:
+                    self._std[key] = idx
+        else:
+            values = np.array(keys, dtype=np.int64)
+            std = values < _STD_IDS
+            self._std[values[std]] = np.arange(first, first + len(keys))[std]
+        self.on_new(numbers, sims, firsts)
+        return first
+
+    def _channels(self, chans: list[str], first: int) -> tuple[list[int], list[int | None]]:
+        """The channels of new keys ``first``, ``first`` + 1, ... with channel names ``chans``:
+        (channel of each, the channel's first key before it or None)."""
+        # without a DBC every channel name is a raw name, and the keys are new: all distinct
+        c0 = len(self.channel_first)
+        if not self.names.infos or (len(set(chans)) == len(chans)
+                                    and self.channel_numbers.keys().isdisjoint(chans)):
+            self.channel_first += range(first, first + len(chans))  # one new channel each
+            return list(range(c0, c0 + len(chans))), [None] * len(chans)
+        numbers: list[int] = []
+        firsts: list[int | None] = []
+        known = self.channel_numbers
+        for idx, chan_name in enumerate(chans, first):
+            chan = known.get(chan_name)
             if chan is None:
-                chan = self._channels[info.channel] = len(self.channel_keys)
-                self.channel_keys.append([])
-            members = self.channel_keys[chan]
-            firsts.append(members[0] if members else None)
-            members.append(idx)
-            chans.append(chan)
-            sims.append(info.sim_only)
-            if key < _STD_IDS:
-                self._std[key] = idx
-        self.on_new(chans, sims, firsts)
-        self._sorted = None
-        return first_index
+                chan = known[chan_name] = len(self.channel_first)
+                self._numbered += 1
+                self.channel_first.append(idx)
+                firsts.append(None)
+            else:
+                firsts.append(self.channel_first[chan])
+                self._more.setdefault(chan, [self.channel_first[chan]]).append(idx)
+            numbers.append(chan)
+        return numbers, firsts
+
+    # --- chunks -----------------------------------------------------------------------------
 
     def lookup(self, values: np.ndarray) -> np.ndarray:
         """Indices of key values (int64; new ones registered in order of first appearance)."""
@@ -81,53 +183,25 @@ class KeyRegistry:
             return np.zeros(0, dtype=np.int64)
         if int(values.max()) < _STD_IDS:  # 11-bit IDs only: a table
             index = self._std[values]
-            if bool((index < 0).any()):
-                self._register_new(values[index < 0])
-                index = self._std[values]
+            new = np.flatnonzero(index < 0)
+            if len(new):
+                index[new] = self._register_new(values[new])
             return index
-        if self._sorted is None:
-            self._rebuild()
-        assert self._hash is not None
-        table_keys, table_index, shift = self._hash
-        slot = _slots(values, shift)
-        index = table_index[slot]
-        miss = table_keys[slot] != values  # a collision in the table, or a new key
-        if bool(miss.any()):
-            index[miss] = self._search(values[miss])
+        table = self._table
+        table.sync(self.array())
+        index, miss = table.find(values)
+        if len(miss):  # new keys, numbered in the order they first appear
+            index[miss] = self._register_new(values[miss])
         return index
 
-    def _search(self, values: np.ndarray) -> np.ndarray:
-        """Indices of key values by a search in the sorted keys (registering new ones)."""
-        assert self._sorted is not None
+    def _register_new(self, values: np.ndarray) -> np.ndarray:
+        """Register the distinct key values of ``values`` (none known yet) in order of first
+        appearance; returns the index of each value."""
         uniq, inverse = np.unique(values, return_inverse=True)
-        known, index = self._sorted
-        pos = np.minimum(np.searchsorted(known, uniq), max(len(known) - 1, 0))
-        hit = known[pos] == uniq if len(known) else np.zeros(len(uniq), dtype=bool)
-        if not bool(hit.all()):
-            self._register_new(values[~hit[inverse]])
-            self._rebuild()
-            return self._search(values)
-        return index[pos][inverse]
-
-    def _rebuild(self) -> None:
-        """The sorted keys, and a hash table (4 slots a key; one key kept per slot)."""
-        vals = np.array(self.values, dtype=np.int64)
-        order = np.argsort(vals)
-        self._sorted = (vals[order], order)
-        bits = max(8, int(len(vals) * 4).bit_length())
-        shift = 64 - bits
-        keys = np.full(1 << bits, -1, dtype=np.int64)
-        index = np.zeros(1 << bits, dtype=np.int64)
-        slot = _slots(vals, shift)
-        placed = np.unique(slot, return_index=True)[1]  # the first key of each used slot
-        keys[slot[placed]] = vals[placed]
-        index[slot[placed]] = placed
-        self._hash = (keys, index, shift)
-
-    def _register_new(self, values: np.ndarray) -> None:
-        new, first = np.unique(values, return_index=True)
-        self.register([int(v) for v in new[np.argsort(first)]])
-
-    def values_of(self, indices: np.ndarray) -> np.ndarray:
-        """Key values of indices."""
-        return np.array(self.values, dtype=np.int64)[indices]
+        first = np.full(len(uniq), len(values))  # the first position of each
+        np.minimum.at(first, inverse, np.arange(len(values)))
+        order = np.argsort(first)
+        base = self.register(uniq[order].tolist())
+        rank = np.empty(len(uniq), dtype=np.int64)
+        rank[order] = np.arange(base, base + len(uniq))
+        return rank[inverse]

@@ -8,15 +8,18 @@ This module is the package's front: every name callers use is importable from he
 layers behind it, each importing only those after it:
 
 * :mod:`~dphil.busload.readers`: the suffix -> reader registry and :func:`analyse_log`;
-  :mod:`~dphil.busload.vectorised` (the candump reader: numpy over chunks of lines, bits by
+  :mod:`~dphil.busload.vectorised` (the candump reader: numpy over chunks of lines, their
+  columns by :mod:`~dphil.busload.linecols`, classical and CAN FD bits by
   :mod:`~dphil.busload.vbits`), :mod:`~dphil.busload.candump` (the line parser, for every line
   the vectorised reader does not take), :mod:`~dphil.busload.blf` (BLF header checks);
 * :mod:`~dphil.busload.accounting`: :class:`BusLoadMeter`, the Listener that accounts frames,
-  with its ID registry (:mod:`~dphil.busload.keys`) and reorder buffer
-  (:mod:`~dphil.busload.pending`);
-* :mod:`~dphil.busload.figures`: every figure of the report, from the running statistics of
-  :mod:`~dphil.busload.stream` (per block: :mod:`~dphil.busload.groups`; histogram samples:
-  :mod:`~dphil.busload.samples`); nothing is kept per frame;
+  with its ID registry (:mod:`~dphil.busload.keys`, chunks through
+  :mod:`~dphil.busload.keytable`) and reorder buffer (:mod:`~dphil.busload.pending`);
+* :mod:`~dphil.busload.figures`: every figure of the report (the rows per ID and channel built
+  a column at a time by :mod:`~dphil.busload.rows`), from the running statistics of
+  :mod:`~dphil.busload.stream` (per block: :mod:`~dphil.busload.groups`, over the runs of each
+  group by :mod:`~dphil.busload.runs`; histogram samples: :mod:`~dphil.busload.samples`);
+  nothing is kept per frame;
 * :mod:`~dphil.busload.results` (the report's TypedDicts) and :mod:`~dphil.busload.names`.
 
 Definitions used in every report:

@@ -151,6 +151,8 @@ class StreamState:
         if len(self.chan_multi) < size:
             add = max(16, len(self.chan_multi), size - len(self.chan_multi))
             self.chan_multi = np.concatenate([self.chan_multi, np.zeros(add, dtype=bool)])
+        if firsts.count(None) == len(firsts):  # every new ID starts a channel of its own
+            return
         for channel, first in zip(channels, firsts, strict=True):
             if first is not None and not self.chan_multi[channel]:
                 self.chan_multi[channel] = True  # until now the channel's figures were its ID's

@@ -2,21 +2,22 @@
 
 Why: parsing and bit counting one line at a time in Python is the cost of ``dphil busload`` on
 a big log.  Here the file is read in chunks of :data:`CHUNK_BYTES` (ending at a newline) as
-byte arrays, and the common line ``(seconds) iface ID#HEX`` (optionally `` R``/`` T``) is
-handled for all lines of a chunk at once:
+byte arrays, and the common lines ``(seconds) iface ID#HEX`` and ``(seconds) iface ID##FHEX``
+(CAN FD; optionally `` R``/`` T``) are handled for all lines of a chunk at once:
 
 * lines are grouped by length; within a group, a template (the first line, checked with a
   regular expression) gives the column of every field, and every line with the same layout
   (same separators at the same columns, digits, hex and printable characters where the
-  template has them) is decoded column-wise: timestamp digits into an integer divided by a
-  power of ten (one correctly rounded division, the same double as ``float()``), ID and data
-  from hex;
+  template has them) is decoded column-wise (:mod:`dphil.busload.linecols`): timestamp digits
+  into an integer divided by a power of ten (one correctly rounded division, the same double as
+  ``float()``), ID, FD flags and data from hex;
 * bits for all those frames: :func:`dphil.busload.vbits.classical_bits` (CRC-15 and stuffing
-  tables stepped across frames), equal to the line parser's;
-* every other line (CAN FD, remote, error frames, raw DLC ``_N``, 11-bit IDs above 7FF, more
-  than 15 significant timestamp digits, whitespace other than single spaces, non-ASCII, bad
-  lines, ...) goes to the line parser (:mod:`dphil.busload.candump`), with its line number, so
-  frames, error frames, bad lines and their messages are exactly the line parser's.
+  tables stepped across frames) and :func:`dphil.busload.vbits.fd_bits` (the stuffing tables
+  over header and data, and the data phase of BRS frames), equal to the line parser's;
+* every other line (remote, error frames, raw DLC ``_N``, 11-bit IDs above 7FF, more than 15
+  significant timestamp digits, whitespace other than single spaces, non-ASCII, bad lines, ...)
+  goes to the line parser (:mod:`dphil.busload.candump`), with its line number, so frames,
+  error frames, bad lines and their messages are exactly the line parser's.
 
 A chunk holding a lone carriage return (a line break for Python's text files, not for this
 reader) goes to the line parser whole.
@@ -34,153 +35,19 @@ from typing import BinaryIO
 import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
 
-from dphil.busload.accounting import MAX_ABS_TIMESTAMP_S, BusLoadMeter
+from dphil.busload.accounting import BusLoadMeter
 from dphil.busload.candump import ERROR_FRAME, parse_line, read_lines
-from dphil.busload.vbits import classical_bits
+from dphil.busload.linecols import Layout, all_valid, layout, values
+from dphil.busload.vbits import classical_bits, fd_bits
+from dphil.canbus.framebits import fd_padded_len
 
 #: bytes read at a time (cut back to the last newline)
 CHUNK_BYTES = 1 << 21
 #: frames counted per call of the bit counter (small enough to stay in the CPU caches)
 BITS_BATCH = 1 << 14
-_MIN_LINE, _MAX_LINE = len("(0) a 1#"), 64
+#: lines of other lengths go to the line parser (a 64-byte CAN FD line has some 170 characters)
+_MIN_LINE, _MAX_LINE = len("(0) a 1#"), 240
 _TEMPLATES_PER_LENGTH = 16
-_SIMPLE = re.compile(
-    rb"\(([0-9]*)(\.?)([0-9]*)\) ([\x21-\x7e]+) ([0-9A-Fa-f]{1,8})#((?:[0-9A-Fa-f]{2}){0,8})"
-    rb"( [RTrt])?\Z"
-)
-_EXACT_DIGITS = 15  # a sum of up to 15 decimal digits is exact in a float64 matrix product
-_PRINTABLE = bytes(range(0x21, 0x7F))
-
-
-@dataclass(frozen=True)
-class _Layout:
-    """Columns of the fields of one line shape (all lines of a group have the same length)."""
-
-    struct: np.ndarray  # columns of '(', ')', spaces, '#', '.'
-    struct_bytes: np.ndarray
-    int_digits: slice
-    frac_digits: slice
-    iface: slice
-    ident: slice
-    data: slice
-    suffix: int | None
-
-
-def _layout(line: bytes) -> _Layout | None:
-    """The layout of a simple classical line, None if ``line`` is not one."""
-    m = _SIMPLE.match(line)
-    if m is None or not (m.group(1) or m.group(3)) or len(m.group(1) + m.group(3)) > 17:
-        return None
-    close, sp2, hsh = m.end(3), m.end(4), m.end(5)
-    struct = [0, close, close + 1, sp2, hsh]
-    if m.group(2):
-        struct.append(m.start(2))
-    suffix = None
-    if m.group(7):
-        struct.append(m.start(7))
-        suffix = m.start(7) + 1
-    cols = np.array(struct, dtype=np.intp)
-    return _Layout(
-        struct=cols,
-        struct_bytes=np.frombuffer(line, dtype=np.uint8)[cols],
-        int_digits=slice(1, m.end(1)),
-        frac_digits=slice(m.start(3), close),
-        iface=slice(close + 2, sp2),
-        ident=slice(sp2 + 1, hsh),
-        data=slice(hsh + 1, m.end(6)),
-        suffix=suffix,
-    )
-
-
-def _hex(cols: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(value, row is all hex) of ASCII hex digits, one row per line."""
-    digit = cols - np.uint8(48)
-    letter = (cols | np.uint8(32)) - np.uint8(97)
-    is_digit = digit <= 9
-    ok = np.asarray((is_digit | (letter <= 5)).all(axis=1))
-    return np.where(is_digit, digit, letter + np.uint8(10)), ok
-
-
-def _number(digits: np.ndarray) -> np.ndarray:
-    """Rows of decimal digit values (0..9) as integers, exactly (int64)."""
-    width = digits.shape[1]
-    if width <= _EXACT_DIGITS:  # a float64 matrix product of integers below 2**53 is exact
-        weights = 10.0 ** np.arange(width - 1, -1, -1)
-        return (digits.astype(np.float64) @ weights).astype(np.int64)
-    return digits.astype(np.int64) @ (10 ** np.arange(width - 1, -1, -1, dtype=np.int64))
-
-
-def _timestamps(rows: np.ndarray, lay: _Layout) -> tuple[np.ndarray, np.ndarray]:
-    """(timestamps, row is valid) from the digit columns: one integer over a power of ten, the
-    same double as ``float()`` gives (both are the correctly rounded quotient)."""
-    whole, frac = rows[:, lay.int_digits] - np.uint8(48), rows[:, lay.frac_digits] - np.uint8(48)
-    nf = frac.shape[1]
-    exact = _number(whole) * 10**nf + _number(frac)
-    ts = exact.astype(np.float64) / 10.0**nf
-    return ts, (exact < 1 << 53) & (ts <= MAX_ABS_TIMESTAMP_S)
-
-
-def _all_valid(rows: np.ndarray, lay: _Layout) -> bool:
-    """Whether every row follows the layout (checked with a few C-speed calls on bytes)."""
-    if rows[:, lay.struct].tobytes() != lay.struct_bytes.tobytes() * len(rows):
-        return False
-    if lay.suffix is not None and rows[:, lay.suffix].tobytes().translate(None, b"RTrt"):
-        return False
-    if rows[:, lay.iface].tobytes().translate(None, _PRINTABLE):
-        return False
-    for cols in (lay.int_digits, lay.frac_digits):
-        digits = rows[:, cols]
-        if digits.shape[1] and not digits.tobytes().isdigit():
-            return False
-    return _fromhex(_padded_id(rows, lay)) is not None and _fromhex(rows[:, lay.data]) is not None
-
-
-def _padded_id(rows: np.ndarray, lay: _Layout) -> np.ndarray:
-    """The ID columns behind '0' columns, to 4 or 8 hex digits (2 or 4 whole bytes)."""
-    ident = rows[:, lay.ident]
-    width = ident.shape[1]
-    padded = np.full((len(rows), 4 if width <= 4 else 8), ord("0"), dtype=np.uint8)
-    padded[:, padded.shape[1] - width :] = ident
-    return padded
-
-
-def _fromhex(cols: np.ndarray) -> bytes | None:
-    """The bytes of rows of an even number of hex digits, None if one is not hex."""
-    try:
-        out = bytes.fromhex(cols.tobytes().decode("ascii"))
-    except ValueError:  # UnicodeDecodeError is a ValueError
-        return None
-    return out if len(out) * 2 == cols.size else None  # fromhex skips whitespace
-
-
-def _values(rows: np.ndarray, lay: _Layout, checked: bool) -> tuple[
-        np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """(row is valid, timestamps, IDs, data bytes) of rows of one layout; ``checked``: every
-    row is known to follow the layout's character classes."""
-    ts, ok = _timestamps(rows, lay)
-    ident = rows[:, lay.ident]
-    width = ident.shape[1]
-    if checked:
-        raw = _fromhex(_padded_id(rows, lay))
-        assert raw is not None
-        arb = np.frombuffer(raw, dtype=">u2" if width <= 4 else ">u4").astype(np.int64)
-        data = np.frombuffer(_fromhex(rows[:, lay.data]) or b"", dtype=np.uint8)
-        data = data.reshape(len(rows), -1) if len(rows) else data.reshape(0, 0)
-    else:
-        ok &= (rows[:, lay.struct] == lay.struct_bytes).all(axis=1)
-        ok &= ((rows[:, lay.iface] - np.uint8(33)) <= 93).all(axis=1)
-        if lay.suffix is not None:
-            mark = rows[:, lay.suffix] | np.uint8(32)
-            ok &= (mark == ord("r")) | (mark == ord("t"))
-        for cols in (lay.int_digits, lay.frac_digits):
-            ok &= ((rows[:, cols] - np.uint8(48)) <= 9).all(axis=1)
-        nibbles, id_ok = _hex(ident)
-        arb = nibbles.astype(np.int64) @ (16 ** np.arange(width - 1, -1, -1, dtype=np.int64))
-        nibbles, data_ok = _hex(rows[:, lay.data])
-        data = (nibbles[:, 0::2] << np.uint8(4)) | nibbles[:, 1::2]
-        ok &= id_ok & data_ok
-    ok &= arb <= (0x1FFFFFFF if width > 3 else 0x7FF)
-    return ok, ts, arb, data
 
 
 @dataclass
@@ -191,25 +58,51 @@ class _Decoded:
     ts: list[np.ndarray]
     keys: list[np.ndarray]
     bits: list[np.ndarray]
+    saving: list[np.ndarray | None]  # bus time saved (CAN FD with BRS at a data bitrate)
 
 
-def _decode(rows: np.ndarray, lay: _Layout, meter: BusLoadMeter,
+def _batched(count: int) -> list[slice]:
+    return [slice(i, i + BITS_BATCH) for i in range(0, count, BITS_BATCH)]
+
+
+def _fd_frames(arb: np.ndarray, extended: bool, flags: np.ndarray, data: np.ndarray,
+               meter: BusLoadMeter) -> tuple[np.ndarray, np.ndarray | None]:
+    """(bits, bus time saved or None) of CAN FD frames, as :meth:`BusLoadMeter.fd_bits`: the
+    data padded with zeros to a valid length, BRS = flags bit 0, ESI = bit 1."""
+    n = fd_padded_len(data.shape[1])
+    if n != data.shape[1]:
+        padded = np.zeros((len(data), n), dtype=np.uint8)
+        padded[:, : data.shape[1]] = data
+        data = padded
+    brs, esi = (flags & 1) > 0, (flags & 2) > 0
+    parts = [fd_bits(arb[s], extended, brs[s], esi[s], data[s], meter.stuffing)
+             for s in _batched(len(arb))]
+    bits = np.concatenate([p[0] for p in parts])
+    if meter.data_bitrate is None or not brs.any():
+        return bits, None
+    data_bits = np.concatenate([p[1] for p in parts])
+    return bits, np.where(brs, data_bits * (1.0 - meter.bitrate / meter.data_bitrate), 0.0)
+
+
+def _decode(rows: np.ndarray, lay: Layout, meter: BusLoadMeter,
             out: _Decoded, lines: np.ndarray) -> np.ndarray:
     """Decode the rows that follow ``lay``; returns which did (they go into ``out``)."""
-    ok, ts, arb, data = _values(rows, lay, _all_valid(rows, lay))
+    ok, ts, arb, data, flags = values(rows, lay, all_valid(rows, lay))
     if not ok.any():
         return ok
     sel = np.flatnonzero(ok) if not ok.all() else slice(None)
     arb, data = arb[sel], data[sel]
-    extended = lay.ident.stop - lay.ident.start > 3
-    bits = np.concatenate([
-        classical_bits(arb[i : i + BITS_BATCH], extended, data[i : i + BITS_BATCH], meter.stuffing)
-        for i in range(0, len(arb), BITS_BATCH)
-    ])
+    saving = None
+    if flags is None:
+        bits = np.concatenate([classical_bits(arb[s], lay.extended, data[s], meter.stuffing)
+                               for s in _batched(len(arb))])
+    else:
+        bits, saving = _fd_frames(arb, lay.extended, flags[sel], data, meter)
     out.lines.append(lines[sel])
     out.ts.append(ts[sel])
-    out.keys.append(arb | (1 << 31) if extended else arb)
+    out.keys.append(arb | (1 << 31) if lay.extended else arb)
     out.bits.append(bits)
+    out.saving.append(saving)
     return ok
 
 
@@ -232,7 +125,7 @@ def _vector_lines(b: np.ndarray, data: bytes, starts: np.ndarray, length: np.nda
             if not len(remaining):
                 break
             s = int(starts[remaining[0]])
-            lay = _layout(data[s : s + size])
+            lay = layout(data[s : s + size])
             if lay is None:
                 remaining = remaining[1:]
                 continue
@@ -278,29 +171,38 @@ def read_chunk(data: bytes, name: str, first_line: int, meter: BusLoadMeter) -> 
     stops = ends.copy()
     crlf = (ends > starts) & (b[np.maximum(ends - 1, 0)] == ord("\r"))
     stops[crlf] -= 1
-    out = _Decoded([], [], [], [])
+    out = _Decoded([], [], [], [], [])
     done = _vector_lines(b, data, starts, stops - starts, meter, out)
     scalar, errors = _scalar_lines(data, starts, stops, np.flatnonzero(~done), name,
                                    first_line, meter)
-    lines = np.concatenate(out.lines) if out.lines else np.zeros(0, dtype=np.intp)
-    ts = np.concatenate(out.ts) if out.ts else np.zeros(0)
-    keys = np.concatenate(out.keys) if out.keys else np.zeros(0, dtype=np.int64)
-    bits = np.concatenate(out.bits) if out.bits else np.zeros(0, dtype=np.int64)
-    saving = None
+    ts, keys, bits, saving = _merged(out, scalar)
+    meter.add_frames(ts, keys, bits, saving)
+    return len(ends), len(ts) + errors
+
+
+def _merged(out: _Decoded, scalar: list[tuple[int, float, int, int, float]]) -> tuple[
+        np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
+    """(timestamps, keys, bits, bus time saved or None if none is) of the frames of the
+    vectorised and the line parser, in line order."""
     if scalar:
         pos, s_ts, s_keys, s_bits, s_saving = (np.array(c) for c in zip(*scalar, strict=True))
-        lines = np.concatenate([lines, pos])
-        ts = np.concatenate([ts, s_ts.astype(np.float64)])
-        keys = np.concatenate([keys, s_keys.astype(np.int64)])
-        bits = np.concatenate([bits, s_bits.astype(np.int64)])
-        if s_saving.any():
-            saving = np.concatenate([np.zeros(len(lines) - len(pos)), s_saving.astype(float)])
-    if len(out.lines) + bool(scalar) > 1:
+        out.lines.append(pos)
+        out.ts.append(s_ts.astype(np.float64))
+        out.keys.append(s_keys.astype(np.int64))
+        out.bits.append(s_bits.astype(np.int64))
+        out.saving.append(s_saving.astype(float))
+    if not out.lines:
+        return np.zeros(0), np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64), None
+    lines, ts, keys, bits = (np.concatenate(c) for c in (out.lines, out.ts, out.keys, out.bits))
+    saving = None
+    if any(s is not None and s.any() for s in out.saving):
+        saving = np.concatenate([np.zeros(len(p)) if s is None else s
+                                 for p, s in zip(out.lines, out.saving, strict=True)])
+    if len(out.lines) > 1:
         order = np.argsort(lines, kind="stable")  # line order: IDs are listed as first seen
         ts, keys, bits = ts[order], keys[order], bits[order]
         saving = None if saving is None else saving[order]
-    meter.add_frames(ts, keys, bits, saving)
-    return len(ends), len(ts) + errors
+    return ts, keys, bits, saving
 
 
 def _chunks(fh: BinaryIO) -> Iterator[bytes]:

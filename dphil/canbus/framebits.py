@@ -63,12 +63,15 @@ class Stuffing(StrEnum):
     EXACT = "exact"
 
 
+_LEN2DLC = tuple(next(code for code, valid in enumerate(FD_LENGTHS) if n <= valid)
+                 for n in range(65))
+
+
 def fd_len2dlc(length: int) -> int:
     """The CAN FD DLC code for a data length (rounded up to the next valid length)."""
-    for code, valid in enumerate(FD_LENGTHS):
-        if length <= valid:
-            return code
-    raise ValueError(f"CAN FD data length {length} exceeds 64 bytes")
+    if length > 64:
+        raise ValueError(f"CAN FD data length {length} exceeds 64 bytes")
+    return _LEN2DLC[max(length, 0)]
 
 
 def fd_padded_len(length: int) -> int:
@@ -166,7 +169,20 @@ def stuff_count(stream: int, nbits: int) -> int:
 
 def _fd_dynamic_stuff(stream: int, nbits: int, split: int = 0) -> int:
     """Dynamic stuff bits of an FD header + data; one due after the last bit is not counted.
-    With ``split``, only those inserted after one of the first ``split`` bits."""
+    With ``split``, only those inserted after one of the first ``split`` bits.
+
+    A stuff bit is due after the bit that completes a run of five, so leaving the last bit out
+    of the stream (or all bits after the first ``split``) and counting the rest with the stuffing
+    tables of :func:`stuff_count` gives the count, equal to the bit-by-bit
+    :func:`_fd_dynamic_stuff_reference` (tests/canbus/test_framebits.py)."""
+    fed = nbits - 1 if not split else min(nbits - 1, split)
+    if fed <= 0:
+        return 0
+    return stuff_count(stream >> (nbits - fed), fed)
+
+
+def _fd_dynamic_stuff_reference(stream: int, nbits: int, split: int = 0) -> int:
+    """:func:`_fd_dynamic_stuff` one bit at a time through the state machine (the reference)."""
     state, total = 0, 0
     for i in range(nbits - 1, -1, -1):
         state, c = _stuff_step(state, (stream >> i) & 1)
@@ -291,9 +307,9 @@ def fd_phase_bits(arbitration_id: int, data: bytes, *, is_extended: bool = False
         stuff = 0
     elif mode is Stuffing.WORST:
         stuff = arb_bits // 4
-    else:
-        stream, nbits = fd_stream(arbitration_id, data, is_extended, True, error_state_indicator)
+    else:  # the stuff bits among the first arb_bits - 1 bits (header only: no data needed)
         # a stuff bit after BRS itself already goes at the data rate (the switch is at BRS)
+        stream, nbits = fd_stream(arbitration_id, b"", is_extended, True, error_state_indicator)
         stuff = _fd_dynamic_stuff(stream, nbits, split=arb_bits - 1)
     nominal = arb_bits + stuff + 1 + _FD_FOOTER_IFS  # + CRC delimiter, ACK, EOF, IFS
     return nominal, total - nominal

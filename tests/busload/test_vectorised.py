@@ -16,8 +16,8 @@ from hypothesis import strategies as st
 from dphil.busload import vectorised
 from dphil.busload.meter import BusLoadMeter, read_candump, read_candump_lines
 from dphil.busload.report import to_json
-from dphil.busload.vbits import classical_bits
-from dphil.canbus.framebits import Stuffing, frame_bits
+from dphil.busload.vbits import classical_bits, fd_bits
+from dphil.canbus.framebits import FD_LENGTHS, Stuffing, fd_phase_bits, frame_bits
 from tests.busload.framelog import FrameLog
 
 TMP = settings(
@@ -50,6 +50,35 @@ def test_classical_bits_equal_frame_bits(
     assert got.tolist() == want
 
 
+@settings(max_examples=80, deadline=None)
+@given(
+    ext=st.booleans(),
+    n=st.sampled_from(FD_LENGTHS),
+    ids=st.lists(st.integers(0, 0x1FFFFFFF), min_size=1, max_size=30),
+    seed=st.integers(0, 2**32 - 1),
+    mode=st.sampled_from(list(Stuffing)),
+)
+def test_fd_bits_equal_frame_bits_and_the_data_phase(
+    ext: bool, n: int, ids: list[int], seed: int, mode: Stuffing
+) -> None:
+    rng = np.random.default_rng(seed)
+    arb = np.array([i if ext else i & 0x7FF for i in ids], dtype=np.int64)
+    brs, esi = rng.random(len(ids)) < 0.5, rng.random(len(ids)) < 0.5
+    data = rng.integers(0, 256, (len(ids), n), dtype=np.uint8)
+    data[0] = 0
+    if len(ids) > 1:
+        data[1] = 0xFF
+    total, data_phase = fd_bits(arb, ext, brs, esi, data, mode)
+    for i, (a, d) in enumerate(zip(arb.tolist(), data, strict=True)):
+        want = frame_bits(a, bytes(d), is_extended=ext, is_fd=True, bitrate_switch=bool(brs[i]),
+                          error_state_indicator=bool(esi[i]), stuffing=mode)
+        assert total[i] == want
+        if brs[i]:  # the data phase is only defined with a bit-rate switch
+            _, phase = fd_phase_bits(a, bytes(d), is_extended=ext,
+                                     error_state_indicator=bool(esi[i]), stuffing=mode)
+            assert data_phase[i] == phase
+
+
 def test_classical_bits_refuses_nine_bytes() -> None:
     with pytest.raises(ValueError, match="9 data bytes"):
         classical_bits(np.zeros(1, dtype=np.int64), False, np.zeros((1, 9), dtype=np.uint8))
@@ -78,6 +107,23 @@ def simple_lines(draw: st.DrawFn) -> str:
     return f"({ts}) {iface} {ident}#{data}{tail}"
 
 
+@st.composite
+def fd_lines(draw: st.DrawFn) -> str:
+    """CAN FD lines (``ID##<flags><data>``, any length up to 65 bytes, valid or not) and near
+    misses of them."""
+    width = draw(st.sampled_from([3, 3, 8, 8, 2, 9]))
+    ident = f"{draw(st.integers(0, 16**width - 1)):0{width}X}"
+    flags = draw(st.sampled_from([*"0123456789abcdefABCDEF", "g", "", "##"]))
+    data = draw(st.binary(max_size=65)).hex()
+    if draw(st.booleans()):
+        data = data.upper()
+    if draw(st.integers(0, 9)) == 0:
+        data = data[:-1]  # an odd number of hex digits
+    tail = draw(st.sampled_from(["", "", " R", " t", " x"]))
+    ts = draw(st.sampled_from(["1.5", "1700000000.123456", "2", "", "1e3"]))
+    return f"({ts}) {draw(st.sampled_from(['can0', 'c#d']))} {ident}##{flags}{data}{tail}"
+
+
 OTHER = st.sampled_from([
     "(1.0) vcan0 123##1112233", "(1.0) vcan0 123##0", "(1.0) vcan0 12345678##3" + "ab" * 12,
     "(1.0) vcan0 123#R", "(1.0) vcan0 123#R8_F", "(1.0) vcan0 123#R5",
@@ -87,7 +133,8 @@ OTHER = st.sampled_from([
     "(1e13) vcan0 123#00", "(1.0) vcan0 123#0", "garbage", "", "   ", "\x00\x01",
 ])
 
-LINES = st.lists(st.one_of(simple_lines(), OTHER, st.text(max_size=30)), max_size=40)
+LINES = st.lists(st.one_of(simple_lines(), fd_lines(), OTHER, st.text(max_size=30)),
+                 max_size=40)
 
 
 def _both(path: Path, data_bitrate: float | None = None) -> tuple[tuple[object, ...], ...]:
@@ -134,6 +181,32 @@ def test_random_logs_of_common_lines_equal_frame_for_frame(tmp_path: Path) -> No
     assert fast == slow
     assert fast[1] == 3000 and fast[3] == 0
     assert fast[5] == [float(ln[1:ln.index(")")]) for ln in lines]  # timestamps as float()
+
+
+@pytest.mark.parametrize("mode", list(Stuffing))
+def test_random_fd_logs_equal_frame_for_frame(tmp_path: Path, mode: Stuffing) -> None:
+    """CAN FD lines of every length (padded on the wire) and flag, now vectorised too."""
+    rnd = random.Random(11)
+    lines, t = [], 1_700_000_000.0
+    for _ in range(3000):
+        t += rnd.uniform(0, 0.002)
+        ext = rnd.random() < 0.5
+        ident = f"{rnd.randrange(1 << 29):08X}" if ext else f"{rnd.randrange(0x800):03X}"
+        data = rnd.choice([rnd.randbytes(rnd.randrange(65)), bytes(rnd.randrange(65)),
+                           b"\xff" * rnd.randrange(65)]).hex()
+        sep = "#" if rnd.random() < 0.2 else f"##{rnd.randrange(16):X}"
+        lines.append(f"({t:.6f}) can0 {ident}{sep}{data[:16] if sep == '#' else data}")
+    path = tmp_path / "fd.log"
+    path.write_text("\n".join(lines) + "\n")
+    for data_bitrate in (None, 2e6, 250e3):
+        out = []
+        for reader in (read_candump, read_candump_lines):
+            meter = BusLoadMeter(bitrate=250e3, stuffing=mode, data_bitrate=data_bitrate)
+            log = FrameLog(meter)
+            reader(path, meter)
+            out.append((meter.bad_lines, log.ts, log.keys, log.bits, to_json(meter.report().data)))
+        assert out[0] == out[1]
+        assert out[0][0] == 0
 
 
 def test_a_lone_carriage_return_is_a_line_break_as_for_python(tmp_path: Path) -> None:

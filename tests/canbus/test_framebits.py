@@ -7,7 +7,21 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from dphil.canbus.framebits import FD_LENGTHS, BitCounter, Stuffing, frame_bits, message_bits
+from dphil.canbus.framebits import (
+    _FD_FOOTER_IFS,
+    FD_LENGTHS,
+    BitCounter,
+    Stuffing,
+    _fd_crc_field,
+    _fd_dynamic_stuff,
+    _fd_dynamic_stuff_reference,
+    fd_len2dlc,
+    fd_padded_len,
+    fd_phase_bits,
+    fd_stream,
+    frame_bits,
+    message_bits,
+)
 
 # --- independent reference: explicit bit lists, bit-wise CRC, explicit stuff-bit insertion ----
 
@@ -173,6 +187,74 @@ def test_exact_random_fd(ext: bool, can_id: int, data: bytes, brs: bool) -> None
     got = frame_bits(can_id, data, is_extended=ext, is_fd=True, bitrate_switch=brs)
     assert got == ref["exact"]
     assert ref["none"] <= got <= ref["worst"]
+
+
+# --- CAN FD: the table-driven stuff count against the bit-by-bit one it replaced ----------------
+
+
+def _fd_reference(can_id: int, data: bytes, ext: bool, brs: bool, esi: bool) -> tuple[int, int]:
+    """(exact bits, data-phase bits with BRS) of an FD frame, stuff bits counted one bit at a
+    time (the code before the stuffing tables), as frame_bits and fd_phase_bits define them."""
+    n = fd_padded_len(len(data))
+    stream, nbits = fd_stream(can_id, data, ext, brs, esi)
+    total = nbits + _fd_dynamic_stuff_reference(stream, nbits) + _fd_crc_field(n) + _FD_FOOTER_IFS
+    arb_bits = 36 if ext else 17
+    stream, nbits = fd_stream(can_id, data, ext, True, esi)
+    with_brs = nbits + _fd_dynamic_stuff_reference(stream, nbits) + _fd_crc_field(n)
+    nominal = arb_bits + _fd_dynamic_stuff_reference(stream, nbits, split=arb_bits - 1) + 1
+    return total, with_brs + _FD_FOOTER_IFS - (nominal + _FD_FOOTER_IFS)
+
+
+def _runs(draw: st.DrawFn, n: int) -> bytes:
+    """Payloads with long runs of equal bits (where the stuff bits are) as often as random."""
+    kind = draw(st.sampled_from(["random", "zeros", "ones", "runs"]))
+    if kind == "random":
+        return draw(st.binary(min_size=n, max_size=n))
+    if kind in ("zeros", "ones"):
+        return bytes([0 if kind == "zeros" else 0xFF]) * n
+    return bytes(draw(st.lists(st.sampled_from([0x00, 0xFF, 0x0F, 0xF0, 0x1F, 0xF8, 0x83]),
+                               min_size=n, max_size=n)))
+
+
+@st.composite
+def fd_frames(draw: st.DrawFn) -> tuple[int, bytes, bool, bool, bool]:
+    ext = draw(st.booleans())
+    can_id = draw(st.sampled_from([0, 0x1FFFFFFF, 0x15555555, 0x0F0F0F0F]) | st.integers(
+        0, 0x1FFFFFFF))
+    n = draw(st.sampled_from([*FD_LENGTHS, 9, 13, 33, 63]))  # lengths in between are padded
+    return can_id if ext else can_id & 0x7FF, _runs(draw, n), ext, draw(st.booleans()), draw(
+        st.booleans())
+
+
+@settings(max_examples=400, deadline=None)
+@given(fd_frames())
+def test_fd_tables_equal_the_bit_by_bit_reference(frame: tuple[int, bytes, bool, bool, bool]
+                                                  ) -> None:
+    can_id, data, ext, brs, esi = frame
+    total, data_phase = _fd_reference(can_id, data, ext, brs, esi)
+    assert frame_bits(can_id, data, is_extended=ext, is_fd=True, bitrate_switch=brs,
+                      error_state_indicator=esi) == total
+    nominal, got = fd_phase_bits(can_id, data, is_extended=ext, error_state_indicator=esi)
+    assert got == data_phase
+    if brs:
+        assert nominal + got == total
+
+
+@settings(max_examples=400, deadline=None)
+@given(st.integers(1, 600).flatmap(lambda n: st.tuples(st.just(n), st.integers(0, 2**n - 1))),
+       st.integers(0, 80))
+def test_fd_stuff_count_equals_the_reference_on_any_stream(stream: tuple[int, int],
+                                                          split: int) -> None:
+    nbits, value = stream
+    assert _fd_dynamic_stuff(value, nbits, split) == _fd_dynamic_stuff_reference(value, nbits,
+                                                                                 split)
+
+
+def test_fd_len2dlc_table() -> None:
+    for n in range(65):
+        assert fd_len2dlc(n) == next(c for c, v in enumerate(FD_LENGTHS) if n <= v)
+    with pytest.raises(ValueError, match="exceeds 64"):
+        fd_len2dlc(65)
 
 
 def test_message_bits_and_counter_agree() -> None:
