@@ -28,8 +28,11 @@ def _version() -> str:
 
 
 def _chosen(argv: list[str]) -> str | None:
-    """The subcommand ``argv`` names (its first word, if it is one), else None."""
+    """The subcommand ``argv`` names (its first word, if it is one), else None (also for a
+    help or version option before it: the top-level help lists every subcommand)."""
     for token in argv:
+        if token in ("-h", "--help", "--version"):
+            return None
         if not token.startswith("-"):
             return token if token in SUBCOMMANDS else None
     return None
@@ -76,6 +79,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"dphil {args.command}: {exc}", file=sys.stderr)
         return 2
     except DphilError as exc:  # the run failed
+        print(f"dphil {args.command}: {exc}", file=sys.stderr)
+        return 1
+    except BrokenPipeError:
+        raise  # the reader of stdout left: console_main ends quietly
+    except OSError as exc:  # a file could not be written (disk full, read-only): one line
         print(f"dphil {args.command}: {exc}", file=sys.stderr)
         return 1
     except KeyboardInterrupt as exc:  # Ctrl-C (or SIGTERM) on any command: no traceback

@@ -208,7 +208,7 @@ def jonswap_spectrum(
 
 #: Nodes of the quadratures below: each converges geometrically (an analytic periodic
 #: integrand for I1, a doubly exponentially decaying one for K1), so these reach double
-#: precision for 0 < x <= X_LARGE (checked against scipy.special in the tests).
+#: precision for 1e-6 <= x <= X_LARGE (checked against scipy.special in the tests).
 _N_I1 = 96
 _H_K1, _T_K1 = 0.02, 22.0  # exp(-x (cosh 22 - 1)) underflows for x >= 1e-6
 #: Beyond this k d, K1/I1 < 1e-34: |R| is 1 in double precision.
@@ -228,7 +228,7 @@ def bessel_i1e(x: np.ndarray) -> np.ndarray:
 
 
 def bessel_k1e(x: np.ndarray) -> np.ndarray:
-    """exp(x) K1(x) for 0 < x <= X_LARGE: int_0^inf exp(-x (cosh t - 1)) cosh t dt by the
+    """exp(x) K1(x) for 1e-6 <= x <= X_LARGE: int_0^inf exp(-x (cosh t - 1)) cosh t dt by the
     trapezoidal rule (exponentially accurate for this integrand)."""
     t = np.arange(0.0, _T_K1, _H_K1)
     ch = np.cosh(t)
@@ -239,14 +239,18 @@ def bessel_k1e(x: np.ndarray) -> np.ndarray:
 
 
 def ursell_reflection(omega_radps: np.ndarray | float, draft_m: float) -> np.ndarray:
-    """Reflection coefficient |R| of a fixed vertical barrier of draft d in deep water."""
+    """Reflection coefficient |R| of a fixed vertical barrier of draft d in deep water
+    (an array of the shape of ``omega_radps``; NaN where omega is not finite)."""
     kd = np.asarray(omega_radps, dtype=float) ** 2 / G_MPS2 * draft_m
     # Ursell (1947): |R| = pi I1(kd) / sqrt(pi^2 I1(kd)^2 + K1(kd)^2), k = omega^2/g;
     # with the scaled functions, K1 / I1 = k1e / i1e exp(-2 kd)
     flat = kd.ravel()
-    out = np.ones_like(flat)
-    mid = (flat > 0.0) & (flat <= X_LARGE)
+    out = np.ones_like(flat)  # beyond X_LARGE (and an infinite kd): 1 in double precision
+    out[np.isnan(flat)] = np.nan
     out[flat <= 0.0] = 0.0
+    tiny = (flat > 0.0) & (flat < 1e-6)  # I1 ~ x/2, K1 ~ 1/x: |R| ~ pi x^2 / 2 (rel. 1e-11)
+    out[tiny] = math.pi * flat[tiny] ** 2 / 2.0
+    mid = (flat >= 1e-6) & (flat <= X_LARGE)
     x = flat[mid]
     a = math.pi * bessel_i1e(x)
     b = bessel_k1e(x) * np.exp(-2.0 * x)

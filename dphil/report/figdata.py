@@ -3,9 +3,10 @@
 Time series are decimated (:func:`envelope`: the first, last, smallest and largest sample of
 each of ``MAX_POINTS / 2`` equal slices, in time order), which look the same as the full series
 at the figures' resolution (a 7-inch axis at 100 dpi is ~600 pixels; a 300-s run has 30,000
-samples, a 24-h run 8.6 million); one trace is read at a time.  The result is small (a few
-hundred kB) and plain (numpy arrays, floats, strings), so figures can be drawn from it in
-other processes (:mod:`dphil.report.figpool`).  numpy only: no matplotlib here.
+samples, a 24-h run 8.6 million); one trace is read at a time.  The result is small (at most
+a few MB, whatever the run's length; what one figure draws, less) and plain (numpy arrays,
+floats, strings), so figures can be drawn from it in other processes
+(:mod:`dphil.report.figpool`).  numpy only: no matplotlib here.
 """
 
 from __future__ import annotations
@@ -76,17 +77,21 @@ class FigureData:
     set_points: np.ndarray
     #: the ship's path, (n, 2) [x m, y m], every k-th sample
     path_xy: np.ndarray
-    #: transmission instants per channel, s
-    channel_times: dict[str, np.ndarray]
+    #: per channel: (instant s, time since the channel's previous transmission s) of each
+    #: transmission but the first, decimated as the lines are
+    intervals: dict[str, Line]
     #: decimated (t s, y) lines by name (see :func:`figure_data`)
     lines: dict[str, list[Line]] = field(default_factory=dict)
     #: whether the set point moves (then ``lines["eta_d"]`` holds it)
     moving: bool = False
 
     def only(self, names: Iterable[str]) -> FigureData:
-        """The same data with only the lines ``names`` (what one figure draws)."""
+        """The same data with only what one figure draws: the lines ``names``, and the path
+        and the intervals only if ``names`` has "path_xy" or "intervals"."""
         keep = set(names)
-        return replace(self, lines={k: v for k, v in self.lines.items() if k in keep})
+        return replace(self, lines={k: v for k, v in self.lines.items() if k in keep},
+                       path_xy=self.path_xy if "path_xy" in keep else self.path_xy[:1],
+                       intervals=self.intervals if "intervals" in keep else {})
 
 
 def _columns(traces: Mapping[str, np.ndarray], t: np.ndarray, key: str,
@@ -133,11 +138,11 @@ def figure_data(res: RunResult) -> FigureData:
     eta = tr["plant.eta"]
     moves = res.scenario.schedule().moves
     eta_d = res.scenario.run.eta_d
-    times = res.channel_times()
+    times = {ch: np.asarray(v, dtype=float) for ch, v in res.channel_times().items()}
     return FigureData(
         trigger=res.trigger,
         eta_d=(float(eta_d[0]), float(eta_d[1]), float(eta_d[2])),
         set_points=np.array([eta_d, *(m.end for m in moves)], dtype=float),
         path_xy=np.ascontiguousarray(eta[stride(len(eta))][:, :2]),
-        channel_times={ch: np.asarray(times[ch], dtype=float) for ch in CHANNELS},
+        intervals={ch: envelope(times[ch][1:], np.diff(times[ch])) for ch in CHANNELS},
         lines=lines, moving="eta_d" in lines)

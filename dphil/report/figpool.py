@@ -7,20 +7,27 @@ draws the figures two at a time from the decimated :class:`~dphil.report.figdata
 (a few hundred kB each way).  The figures are the same files as drawn in one process.
 
 Workers are forked where the platform can (Linux: no second import of numpy and dphil), else
-spawned.  A pool that cannot start (no processes allowed, say) is not an error: the figures
-are then drawn in the calling process, as without a pool.
+spawned.  A pool that cannot start (no processes or threads allowed, say) is not an error: the
+figures are then drawn in the calling process, as without a pool.  Stop signals are blocked
+while the pool starts and stops (a Ctrl-C then arrives right after, with the pool whole); the
+workers ignore them (the parent stops them), and on Linux they die with the parent even if it
+is killed (PR_SET_PDEATHSIG), so no worker outlives a run.
 """
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import multiprocessing
+import os
 import signal
+import sys
 from collections.abc import Callable
 from concurrent.futures import Future, ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 from types import TracebackType
+from typing import Any
 
 from dphil.report.figdata import FigureData
 
@@ -30,12 +37,44 @@ log = logging.getLogger(__name__)
 WORKERS = 2
 
 
-def _warm() -> None:
-    """Worker start: leave signals to the parent (a Ctrl-C at the terminal reaches the whole
-    process group: the parent stops, then stops the pool), then import matplotlib and the
-    drawing code (while the parent runs)."""
+_STOP = (signal.SIGINT, signal.SIGTERM)
+
+
+@contextlib.contextmanager
+def _signals_blocked() -> Any:
+    """SIGINT and SIGTERM held back in this thread (where the OS can); delivered at the end."""
+    if not hasattr(signal, "pthread_sigmask"):
+        yield
+        return
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, _STOP)
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+
+
+def _die_with(parent: int) -> None:
+    """Linux: this process gets SIGKILL when its parent ends, however it ends."""
+    if not sys.platform.startswith("linux"):
+        return
+    import ctypes
+
+    with contextlib.suppress(OSError, AttributeError):
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, int(signal.SIGKILL), 0, 0, 0)  # PR_SET_PDEATHSIG
+    if os.getppid() != parent:  # the parent ended before the prctl
+        os._exit(0)
+
+
+def _warm(parent: int) -> None:
+    """Worker start: leave stop signals to the parent (a Ctrl-C at the terminal reaches the
+    whole process group: the parent stops, then stops the pool), die with the parent, then
+    import matplotlib and the drawing code (while the parent runs)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    if hasattr(signal, "pthread_sigmask"):  # forked while the parent held them back
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, _STOP)
+    _die_with(parent)
     from dphil.report.plots import _pyplot
 
     _pyplot()
@@ -73,19 +112,25 @@ class FigurePool:
         self._launched = True
         methods = multiprocessing.get_all_start_methods()
         ctx = multiprocessing.get_context("fork" if "fork" in methods else "spawn")
-        try:
-            self._ex = ex = ProcessPoolExecutor(self.workers, mp_context=ctx, initializer=_warm)
-            # the first submissions start every worker now, so they import while the run goes
-            for _ in range(self.workers):
-                ex.submit(_ready)
-        except OSError as exc:  # no processes here: draw in this process instead
-            log.info("figure workers not started (%s): drawing in this process", exc)
-            self._ex = None
-            return
-        if self.out is not None:
-            self.out.mkdir(parents=True, exist_ok=True)
-            self._early = {name: (self.out, ex.submit(_draw, name, None, str(self.out)))
-                           for name in STATIC}
+        with _signals_blocked():  # a Ctrl-C now arrives after this, with the pool whole
+            ex = None
+            try:
+                ex = ProcessPoolExecutor(self.workers, mp_context=ctx, initializer=_warm,
+                                         initargs=(os.getpid(),))
+                # the first submissions start every worker now: they import while the run goes
+                for _ in range(self.workers):
+                    ex.submit(_ready)
+                if self.out is not None:
+                    self.out.mkdir(parents=True, exist_ok=True)
+                    self._early = {name: (self.out, ex.submit(_draw, name, None, str(self.out)))
+                                   for name in STATIC}
+                self._ex = ex
+            except (OSError, RuntimeError, BrokenProcessPool) as exc:
+                # no processes or threads here: draw in this process instead
+                log.info("figure workers not started (%s): drawing in this process", exc)
+                self._early = {}
+                if ex is not None:
+                    _stop(ex, kill=True)
 
     def start(self, data: FigureData, out: Path) -> Callable[[], list[Path]]:
         """Start drawing every run figure (dphil.report.plots.FIGURES) of ``data`` into
@@ -125,15 +170,32 @@ class FigurePool:
                 files.append(draw(name, data, out))
         return files
 
-    def close(self) -> None:
-        """Stop the workers (at once if nothing is queued)."""
-        if self._ex is not None:
-            self._ex.shutdown(wait=True, cancel_futures=True)
-            self._ex = None
+    def close(self, abort: bool = False) -> None:
+        """Stop the workers (at once if nothing is queued; killed if ``abort``)."""
+        ex, self._ex = self._ex, None
+        if ex is not None:
+            with _signals_blocked():  # a second Ctrl-C must not cut the shutdown short
+                _stop(ex, kill=abort)
 
     def __enter__(self) -> FigurePool:
         return self
 
     def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
                  tb: TracebackType | None) -> None:
-        self.close()
+        self.close(abort=exc_type is not None)
+
+
+def _stop(ex: ProcessPoolExecutor, kill: bool) -> None:
+    """Shut ``ex`` down; ``kill``: its workers first (a run that failed or was stopped)."""
+    procs = dict(getattr(ex, "_processes", None) or {})
+    if kill:
+        for pid in procs:
+            with contextlib.suppress(OSError):
+                os.kill(pid, signal.SIGKILL)
+    try:
+        ex.shutdown(wait=True, cancel_futures=True)
+    except RuntimeError:  # its manager thread never started: reap the workers here
+        for proc in procs.values():
+            with contextlib.suppress(OSError):
+                proc.kill()
+            proc.join(timeout=5)

@@ -8,6 +8,7 @@ importing this module (and ``dphil.report``) stays cheap.
 
 from __future__ import annotations
 
+import os
 from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -58,16 +59,20 @@ def figure1(path: Path, xi: float = 12.0, zeta: float = 0.105, k_p: float = 1.5)
         ax.grid(True, alpha=0.3)
     axs[0].set_ylabel("u_p")
     fig.suptitle(f"Backlash-like hysteresis, eq. (5) (xi={xi:g}, zeta={zeta:g}, k_p={k_p:g})")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, path, dpi=110)
 
 
-def _save(fig: Figure, path: Path) -> Path:
+def _save(fig: Figure, path: Path, dpi: int = 100) -> Path:
+    """Lay out, write and close ``fig``: to a ``.part`` file first, renamed when complete (a
+    run stopped while drawing leaves no truncated PNG)."""
     fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    _pyplot().close(fig)
+    part = path.with_name(path.name + ".part")
+    try:
+        fig.savefig(part, dpi=dpi, format="png")
+        os.replace(part, path)
+    finally:
+        _pyplot().close(fig)
+        part.unlink(missing_ok=True)
     return path
 
 
@@ -124,9 +129,9 @@ def _intervals(plt: Any, d: FigureData, path: Path) -> Path:
     """Fig. 5: the inter-transmission time of each channel at each of its instants."""
     fig, axs = plt.subplots(len(CHANNELS), 1, figsize=(7, 10), sharex=True)
     for ax, ch in zip(axs, CHANNELS):
-        ts = d.channel_times[ch]
-        if len(ts) > 1:
-            ax.stem(ts[1:], np.diff(ts), markerfmt=".", basefmt=" ")
+        t, tti = d.intervals[ch]
+        if len(t):
+            ax.stem(t, tti, markerfmt=".", basefmt=" ")
         ax.set_ylabel(f"{ch}, s", fontsize=8)
         ax.grid(True, alpha=0.3)
     axs[-1].set_xlabel("t, s")
@@ -171,13 +176,14 @@ def _inputs(plt: Any, d: FigureData, path: Path) -> Path:
 
 Draw = Callable[[Any, FigureData, Path], Path]
 
-#: Each run figure: file name -> (drawing function, the lines of FigureData it draws).
+#: Each run figure: file name -> (drawing function, the parts of FigureData it draws: names of
+#: its ``lines``, and "path_xy" or "intervals").
 FIGURES: dict[str, tuple[Draw, tuple[str, ...]]] = {
     "fig1_hysteresis.png": (lambda plt, d, path: figure1(path), ()),
-    "fig4a_trajectory.png": (_trajectory, ()),
+    "fig4a_trajectory.png": (_trajectory, ("path_xy",)),
     "fig4b_eta.png": (_attitude, ("eta", "eta_d")),
     "fig4c_tau.png": (_forces, ("tau", "env")),
-    "fig5_trigger_intervals.png": (_intervals, ()),
+    "fig5_trigger_intervals.png": (_intervals, ("intervals",)),
     "fig6_lambda_hat.png": (_adaptive, ("lambda_hat",)),
     "fig7_inputs.png": (_inputs, ("pitch6", "bearing6")),
 }

@@ -9,7 +9,7 @@ import sys
 
 import pytest
 
-from dphil.cli.main import build_parser, main
+from dphil.cli.main import SUBCOMMANDS, build_parser, main
 
 
 def test_version(capsys):
@@ -150,5 +150,19 @@ def test_a_subcommand_imports_only_its_own_module(tmp_path):
             "sys.exit(10 * rc + any(m in sys.modules for m in "
             "('dphil.scenario', 'dphil.run.sim', 'matplotlib', 'dphil.cli.simulate')))")
     assert subprocess.run([sys.executable, "-c", code]).returncode == 0
-    with pytest.raises(SystemExit):
-        main(["simulat"])  # a misspelled command: argparse lists every choice
+    for argv in (["simulat"], ["-h", "simulate"], ["--help", "busload"]):
+        res = subprocess.run([sys.executable, "-m", "dphil", *argv], capture_output=True,
+                             text=True)
+        out = res.stdout + res.stderr  # a misspelling (error) or the top-level help
+        assert all(name in out for name in SUBCOMMANDS), (argv, out)
+
+
+def test_a_file_that_cannot_be_written_is_one_line(tmp_path):
+    """Disk full (here /dev/full in place of a figure): one line naming it, exit 1."""
+    out = tmp_path / "run"
+    out.mkdir()
+    (out / "summary.json").symlink_to("/dev/full")
+    res = subprocess.run([sys.executable, "-m", "dphil", "simulate", "--duration", "1", "-q",
+                          "--no-plots", "--out", str(out)], capture_output=True, text=True)
+    assert res.returncode == 1 and "Traceback" not in res.stderr, res.stderr
+    assert len(res.stderr.strip().splitlines()) == 1 and "No space left" in res.stderr

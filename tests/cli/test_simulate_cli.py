@@ -1,6 +1,7 @@
 """``dphil simulate`` and ``dphil compare`` write the documented files and schema."""
 
 import json
+from pathlib import Path
 
 from dphil.cli.main import main
 
@@ -34,3 +35,37 @@ def test_compare_writes_tables(tmp_path):
     data = json.loads((out / "compare.json").read_text())
     assert set(data) == {"self", "periodic", "periodic-matched", "event"}
     assert data["periodic"]["channels"][0]["tc"] == 1000
+
+
+def test_two_ctrl_c_stop_simulate_with_its_figure_workers(tmp_path):
+    """Two Ctrl-C at the terminal (SIGINT to the process group, 50 ms apart) while the figure
+    workers run: exit 130 at once, one line, no process left."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    p = subprocess.Popen([sys.executable, "-m", "dphil", "simulate", "--duration", "120",
+                          "--out", str(tmp_path / "run")], start_new_session=True,
+                         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 30
+    while time.monotonic() < deadline:  # until the workers are up (the loop has begun)
+        kids = subprocess.run(["ps", "-o", "pid=", "--ppid", str(p.pid)],
+                              capture_output=True, text=True).stdout.split()
+        if len(kids) >= 2:
+            break
+        time.sleep(0.05)
+    assert len(kids) >= 2, "the figure workers did not start"
+    for _ in range(2):
+        os.killpg(p.pid, signal.SIGINT)
+        time.sleep(0.05)
+    try:
+        _, err = p.communicate(timeout=20)
+    finally:
+        if p.poll() is None:
+            os.killpg(p.pid, signal.SIGKILL)
+    assert p.returncode == 130 and err.strip() == "dphil simulate: interrupted", err
+    for pid in kids:
+        stat = Path(f"/proc/{pid}/stat")
+        assert not stat.exists() or stat.read_text().split()[2] == "Z", pid

@@ -3,7 +3,8 @@ can change gives the same frames, states, events and traces as doing it, whateve
 
 from __future__ import annotations
 
-from hypothesis import given, settings
+import pytest
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from dphil.model.thrusters import ThrusterParams
@@ -24,6 +25,10 @@ _messages = st.one_of(
     st.builds(NmtCommand, st.sampled_from([1, 2, 0x80, 0x81, 0x82, 0x55]),
               st.sampled_from([0, int(NodeId.ecu(6)), int(NodeId.ecu(3))])),
 )
+
+
+_HB = Heartbeat(int(NodeId.CONTROLLER), int(NmtState.OPERATIONAL))
+_ALIVE = {k: [_HB] for k in range(0, 300, 10)}  # the controller's heartbeat every 0.1 s
 
 
 class _Busy(ThrusterEcu):
@@ -53,6 +58,17 @@ def _run(cls: type[ThrusterEcu], number: int, params: ThrusterParams,
        st.booleans(), st.lists(st.tuples(st.floats(0.0, 3.0), st.floats(0.01, 1.0)),
                                max_size=2))
 @settings(max_examples=60)
+# an NMT STOP with the pitch away from zero, the controller alive: the ramp must go on
+@example({**_ALIVE, 0: [Command("p3", 0.8)], 50: [_HB, NmtCommand(0x02, 0)]}, False, [])
+@example({0: [Command("p3", 0.8)], 50: [NmtCommand(0x02, 0)]}, False, [])
+@example({0: [Command("p6", -0.9), Command("beta6", 120.0)], 80: [NmtCommand(0x02, 0x16)]},
+         True, [])
+# the controller falls silent: failsafe, hold, ramp, with no traffic at all
+@example({0: [Command("p3", 0.8)]}, False, [])
+@example({0: [Command("p6", 0.7), Command("beta6", -170.0)]}, True, [])
+# a reset: boot-up heartbeat, PRE-OPERATIONAL, then started again
+@example({0: [Command("p3", 0.5)], 40: [NmtCommand(0x81, 0)], 90: [NmtCommand(0x01, 0)],
+          95: [Command("p3", -0.5)]}, False, [(2.0, 0.3)])
 def test_quiet_steps_change_nothing(script, azimuth, outages):
     number, params = (6, AZIMUTH) if azimuth else (3, TUNNEL)
     windows = [(t0, t0 + d) for t0, d in outages]
@@ -76,3 +92,22 @@ def test_first_step_beyond_is_the_watchdogs_comparison():
     for timeout, dt in ((0.25, 0.01), (1.0, 0.01), (0.3, 0.1), (0.0, 0.01), (2.5, 0.05)):
         m = _first_step_beyond(timeout, dt)
         assert m * dt > timeout and (m == 1 or (m - 1) * dt <= timeout)
+
+
+@pytest.mark.parametrize("ramp_per_s", [0.2, 2.0])
+def test_an_nmt_stop_ramps_to_neutral_with_no_traffic(ramp_per_s):
+    """NMT STOP with the pitch at 0.8 and nothing more on the bus (the default protocol and
+    watchdog periods): the quiet ECU ramps the pitch to zero as the busy one does."""
+    runs = []
+    for cls in (ThrusterEcu, _Busy):
+        ecu = cls(3, TUNNEL, ProtocolParams(), 0.01,
+                  WatchdogParams(failsafe_ramp_per_s=ramp_per_s))
+        ecu.start(600)
+        ecu.handle(Command("p3", 0.8))
+        frames = []
+        for k in range(600):
+            if k == 50:
+                ecu.handle(NmtCommand(0x02, 0))
+            frames.append(ecu.step(k))
+        runs.append((frames, list(ecu.events), ecu.trace["u_p"].tobytes()))
+    assert runs[0] == runs[1]

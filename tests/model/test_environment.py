@@ -93,11 +93,13 @@ def test_scaled_bessel_functions_equal_scipys() -> None:
     x = np.geomspace(1e-6, X_LARGE, 3001)
     assert np.allclose(bessel_i1e(x), i1e(x), rtol=1e-13, atol=0.0)
     assert np.allclose(bessel_k1e(x), k1e(x), rtol=1e-13, atol=0.0)
-    w = np.sqrt(np.geomspace(1e-6, 60.0, 500) * 9.81 / 4.0)  # kd from 1e-6 to 60 at d = 4 m
+    w = np.sqrt(np.geomspace(1e-20, 60.0, 500) * 9.81 / 4.0)  # kd 1e-20..60 at d = 4 m
     kd = w**2 / 9.81 * 4.0
     a = math.pi * i1(kd)
     assert np.allclose(ursell_reflection(w, 4.0), a / np.sqrt(a * a + k1(kd) ** 2),
-                       rtol=1e-12, atol=1e-300)
+                       rtol=1e-10, atol=1e-300)
+    r = ursell_reflection(np.array([0.0, np.nan, np.inf, 1e3]), 4.0)
+    assert r[0] == 0.0 and np.isnan(r[1]) and r[2] == 1.0 and r[3] == 1.0  # scipy: NaN at 1e3
 
 
 def test_ursell_reflection_limits() -> None:

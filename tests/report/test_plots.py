@@ -4,6 +4,7 @@ figures of a run written."""
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from dphil.report.plots import run_figures, wrap_gaps
 from dphil.run.sim import simulate
@@ -29,18 +30,22 @@ def test_run_figures_writes_every_figure(paper, tmp_path):
     assert all(f.stat().st_size > 5_000 for f in files)
 
 
-def test_a_figure_pool_draws_the_same_files(paper, tmp_path):
+@pytest.mark.parametrize("scenario", ["paper", "setpoint-moves"])
+def test_a_figure_pool_draws_the_same_files(scenario, tmp_path):
     """The figures drawn by FigurePool's worker processes are the files drawn in-process,
-    byte for byte (they draw from the same decimated FigureData)."""
+    byte for byte (they draw from the same decimated FigureData); a moving set point too."""
     from dphil.report.figpool import FigurePool
+    from dphil.scenario import load_scenario
 
-    res = simulate(paper, "self", duration_s=3.0, seed=2)
+    sc = load_scenario(scenario)
+    res = simulate(sc, "self", duration_s=3.0 if scenario == "paper" else None, seed=2)
     here = run_figures(res, tmp_path / "here")
     with FigurePool(out=tmp_path / "pool") as pool:  # Fig. 1 drawn at once, the rest later
         there = run_figures(res, tmp_path / "pool", pool)
     assert [p.name for p in there] == [p.name for p in here]
     for a, b in zip(here, there):
         assert a.read_bytes() == b.read_bytes(), a.name
+    assert not list((tmp_path / "pool").glob("*.part"))
 
 
 def test_figure_data_is_small_and_decimated(paper):
@@ -52,7 +57,9 @@ def test_figure_data_is_small_and_decimated(paper):
     assert max(lengths) <= MAX_POINTS + 1 < res.n_steps  # + a wrap gap at most
     assert len(d.path_xy) <= MAX_POINTS and d.path_xy[0].tolist() == \
         res.traces["plant.eta"][0, :2].tolist()
-    assert d.only(["tau"]).lines.keys() == {"tau"}
+    part = d.only(["tau"])
+    assert part.lines.keys() == {"tau"} and not part.intervals and len(part.path_xy) == 1
+    assert d.only(["intervals"]).intervals.keys() == d.intervals.keys()
 
 
 def test_figures_of_a_killed_worker_are_drawn_here(paper, tmp_path, caplog):
@@ -71,3 +78,22 @@ def test_figures_of_a_killed_worker_are_drawn_here(paper, tmp_path, caplog):
     assert [f.name for f in files] == [f.name for f in run_figures(res, tmp_path / "ref")]
     assert all(f.stat().st_size > 5_000 for f in files)
     assert "figure worker lost" in caplog.text
+
+
+def test_a_pool_that_cannot_start_draws_here(paper, tmp_path, monkeypatch):
+    """No thread for the pool's manager (as when pthread_create fails): the figures are drawn
+    in this process, and the workers already forked are reaped."""
+    from concurrent.futures import process
+
+    from dphil.report.figpool import FigurePool
+
+    def refuse(self):
+        raise RuntimeError("can't start new thread")
+
+    monkeypatch.setattr(process._ExecutorManagerThread, "start", refuse)
+    res = simulate(paper, "self", duration_s=2.0, seed=1)
+    with FigurePool(out=tmp_path) as pool:
+        pool.launch()
+        assert pool._ex is None
+        files = run_figures(res, tmp_path, pool)
+    assert len(files) == 7 and all(f.stat().st_size > 5_000 for f in files)
