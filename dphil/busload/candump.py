@@ -168,7 +168,8 @@ def read_lines(lines: Iterable[str], name: str, meter: BusLoadMeter, first_line:
                 meter.add_message(_fd_message(ts, can_id, ext, rest))
                 frames += 1
                 continue
-            if len(rest) <= 16 and not len(rest) % 2 and rest[:1] not in _REMOTE:
+            if (len(rest) <= 16 and not len(rest) % 2 and rest[:1] not in _REMOTE
+                    and "_" not in rest):
                 data = _hex_bytes(rest, "data")  # the common case: plain data, inline
                 bits = classical(can_id, ext, False, len(data), data)
             else:

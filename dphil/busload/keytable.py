@@ -11,9 +11,14 @@ table and merged into the sorted keys as they come; the table is built again onl
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 
-_GOLDEN = np.uint64(0x9E3779B97F4A7C15)  # 2**64 / phi
+#: The hash multiplier: 64 random bits, odd, drawn once per process, so that no log can be
+#: written whose IDs all collide (that would only slow the lookup onto the sorted fallback,
+#: never change a result).
+_GOLDEN = np.uint64(int.from_bytes(os.urandom(8), "little") | 1)
 _LOW = np.uint64(0xFFFFFFFF)
 _SHIFT = np.uint64(32)
 _EMPTY = np.uint64(0xFFFFFFFFFFFFFFFF)  # key part 0xFFFFFFFF: no key value (at most 0x9FFFFFFF)
@@ -21,8 +26,8 @@ _MIN_BITS = 8
 
 
 def _slots(values: np.ndarray, shift: int) -> np.ndarray:
-    """Hash table slots of key values (uint64): Fibonacci hashing, the top bits of
-    value x 2**64/phi (wrapping modulo 2**64)."""
+    """Hash table slots of key values (uint64): multiplicative hashing, the top bits of
+    value x an odd multiplier (wrapping modulo 2**64)."""
     return ((values * _GOLDEN) >> np.uint64(shift)).astype(np.intp)
 
 

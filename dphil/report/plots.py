@@ -62,10 +62,31 @@ def figure1(path: Path, xi: float = 12.0, zeta: float = 0.105, k_p: float = 1.5)
     return _save(fig, path, dpi=110)
 
 
+#: Fixed margins of the run figures (fractions of the figure; tight_layout's for the paper
+#: run, with room for 6-character tick labels): laying out with tight_layout costs a third of
+#: drawing a figure, and these figures' text does not change with the run.
+MARGINS: dict[str, dict[str, float]] = {
+    "fig4a_trajectory.png": {"left": 0.14, "right": 0.97, "bottom": 0.117, "top": 0.927},
+    "fig4b_eta.png": {"left": 0.12, "right": 0.979, "bottom": 0.097, "top": 0.939,
+                      "hspace": 0.15},
+    "fig4c_tau.png": {"left": 0.157, "right": 0.979, "bottom": 0.097, "top": 0.939,
+                      "hspace": 0.238},
+    "fig5_trigger_intervals.png": {"left": 0.1, "right": 0.979, "bottom": 0.058, "top": 0.964,
+                                   "hspace": 0.2},
+    "fig6_lambda_hat.png": {"left": 0.09, "right": 0.979, "bottom": 0.145, "top": 0.909},
+    "fig7_inputs.png": {"left": 0.119, "right": 0.979, "bottom": 0.151, "top": 0.939,
+                        "hspace": 0.308},
+}
+
+
 def _save(fig: Figure, path: Path, dpi: int = 100) -> Path:
-    """Lay out, write and close ``fig``: to a ``.part`` file first, renamed when complete (a
-    run stopped while drawing leaves no truncated PNG)."""
-    fig.tight_layout()
+    """Lay out (:data:`MARGINS`, else tight_layout), write and close ``fig``: to a ``.part``
+    file first, renamed when complete (a run stopped while drawing leaves no truncated PNG)."""
+    margins = MARGINS.get(path.name)
+    if margins is not None:
+        fig.subplots_adjust(**margins)
+    else:
+        fig.tight_layout()
     part = path.with_name(path.name + ".part")
     try:
         fig.savefig(part, dpi=dpi, format="png")

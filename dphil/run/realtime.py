@@ -103,6 +103,7 @@ class Pacing:
     gc: str  # what was done about the cyclic garbage collector during the loop
     gc_collections: int = 0  # collections run between steps (run_paced)
     gc_longest_ms: float = 0.0  # the longest of them
+    gc_late: int = 0  # of them, those that ended after the next deadline
 
     def describe(self) -> str:
         """One line, e.g. "one pacing thread for 8 nodes, SCHED_OTHER (SCHED_FIFO not
@@ -117,7 +118,8 @@ class Pacing:
                 f"{self.threads} threads", "threads": self.threads, "nodes": self.nodes,
                 "policy": self.policy, "priority": self.priority, "sched_fifo": self.fifo,
                 "spin_ms": self.spin_ms, "gc": self.gc, "gc_collections": self.gc_collections,
-                "gc_longest_ms": self.gc_longest_ms, "describe": self.describe()}
+                "gc_longest_ms": self.gc_longest_ms, "gc_late": self.gc_late,
+                "describe": self.describe()}
 
 
 @contextlib.contextmanager
@@ -146,17 +148,26 @@ def pacing(nodes: int, fifo: bool = True, spin_s: float = SPIN_S) -> Iterator[Pa
             else:
                 restore = old
                 info.policy, info.priority, info.fifo = "SCHED_FIFO", FIFO_PRIORITY, "used"
-    gc.collect()
-    gc.freeze()
+    froze = gc.get_freeze_count() == 0  # an enclosing freeze is left to its owner
+    if froze:
+        gc.collect()
+        gc.freeze()
+    if not gc.isenabled():
+        info.gc = "off (left off by the caller)"
     outer, _current.pacing = getattr(_current, "pacing", None), info
     try:
         yield info
     finally:
         _current.pacing = outer
-        gc.unfreeze()
+        if froze:
+            gc.unfreeze()
         if restore is not None:
             with contextlib.suppress(OSError):  # lowering the policy is always allowed
                 os.sched_setscheduler(0, restore[0], restore[1])
+
+
+_gc_lock = threading.Lock()
+_gc_state = {"users": 0, "was_enabled": False}  # the process's GC switch, shared by loops
 
 
 class SlackCollector:
@@ -165,40 +176,66 @@ class SlackCollector:
     before the next deadline, so that none lands between a deadline and a node's sends.
 
     A collection is due once generation 0's count exceeds its threshold; the generation is the
-    oldest whose count exceeds its threshold, as CPython chooses it.  It is started only with
-    :data:`GC_SLACK_S` left before the next deadline, or (a loop with no slack) once
-    :data:`GC_OVERDUE` times the threshold is pending.  Collection left off by the caller
-    (``gc.disable()``) stays off; afterwards automatic collection is as it was.
+    oldest whose count exceeds its threshold (CPython also puts a full collection off while
+    few long-lived objects are new; that is not visible from Python, so full collections may
+    come sooner here).  It is started only if :data:`GC_SLACK_S` plus its estimated cost (the
+    pending objects times the cost per object of the last young collection) fits before the
+    next deadline, or (a loop with no slack) once :data:`GC_OVERDUE` times the threshold is
+    pending; collections that still end after the deadline are counted (``late``).  The GC
+    switch is the process's: nested or concurrent loops share one count, the first turns
+    automatic collection off and the last puts it back as it was; collection left off by the
+    caller (``gc.disable()``) stays off.  Code that turns it on inside a step is undone (with
+    a warning).
     """
 
     def __init__(self, slack_s: float = GC_SLACK_S) -> None:
         self.slack_s = slack_s
         self.collections = 0
+        self.late = 0
         self.longest_s = 0.0
+        self._cost_per_object_s = 0.0
         self._was_enabled = False
+        self._warned = False
 
     def __enter__(self) -> SlackCollector:
-        self._was_enabled = gc.isenabled()
-        gc.disable()
+        with _gc_lock:
+            if _gc_state["users"] == 0:
+                _gc_state["was_enabled"] = gc.isenabled()
+                gc.disable()
+            _gc_state["users"] += 1
+            self._was_enabled = bool(_gc_state["was_enabled"])
         return self
 
     def __exit__(self, *exc: object) -> None:
-        if self._was_enabled:
-            gc.enable()
+        with _gc_lock:
+            _gc_state["users"] -= 1
+            if _gc_state["users"] == 0 and _gc_state["was_enabled"]:
+                gc.enable()
 
     def between_steps(self, next_due: float) -> None:
         """Run the collection that is due, if any and if it fits before ``next_due``."""
+        if gc.isenabled():  # something turned it on inside a step: off again
+            gc.disable()
+            if not self._warned:
+                self._warned = True
+                log.warning("automatic garbage collection was turned on inside a paced "
+                            "step; turned off again")
         counts, thresholds = gc.get_count(), gc.get_threshold()
         if not self._was_enabled or thresholds[0] <= 0 or counts[0] <= thresholds[0]:
             return
-        if (next_due - time.monotonic() < self.slack_s
+        cost = counts[0] * self._cost_per_object_s
+        if (next_due - time.monotonic() < self.slack_s + cost
                 and counts[0] <= GC_OVERDUE * thresholds[0]):
             return  # no slack now: after a later step
         gen = next((g for g in (2, 1) if 0 < thresholds[g] < counts[g]), 0)
         t = time.perf_counter()
         gc.collect(gen)
-        self.longest_s = max(self.longest_s, time.perf_counter() - t)
+        took = time.perf_counter() - t
+        if gen == 0:
+            self._cost_per_object_s = took / counts[0]
+        self.longest_s = max(self.longest_s, took)
         self.collections += 1
+        self.late += time.monotonic() > next_due
 
 
 def _sleep_until(due: float, spin_s: float) -> None:
@@ -281,3 +318,4 @@ def _record_collections(collector: SlackCollector) -> None:
     if info is not None:
         info.gc_collections += collector.collections
         info.gc_longest_ms = max(info.gc_longest_ms, round(collector.longest_s * 1e3, 3))
+        info.gc_late += collector.late

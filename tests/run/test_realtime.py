@@ -219,3 +219,35 @@ def test_slack_collector_waits_for_slack_and_respects_gc_left_off():
         assert not gc.isenabled()
     finally:
         gc.enable()
+
+
+def test_overlapping_slack_collectors_share_the_process_gc_switch(caplog):
+    """Two paced loops in one process: the first to enter turns automatic GC off, the last to
+    leave puts it back; GC turned on inside a step is turned off again, with a warning."""
+    import gc
+
+    from dphil.run.realtime import SlackCollector
+
+    assert gc.isenabled()
+    a, b = SlackCollector(), SlackCollector()
+    a.__enter__()
+    b.__enter__()
+    a.__exit__(None, None, None)
+    assert not gc.isenabled()  # b still runs
+    gc.enable()  # library code inside one of b's steps
+    b.between_steps(time.monotonic() + 1.0)
+    assert not gc.isenabled() and "turned on inside a paced step" in caplog.text
+    b.__exit__(None, None, None)
+    assert gc.isenabled()
+
+
+def test_a_collection_that_ends_after_the_deadline_is_counted():
+    import gc
+
+    from dphil.run.realtime import SlackCollector
+
+    with SlackCollector(slack_s=0.0) as c:
+        keep = [[i] for i in range(50 * gc.get_threshold()[0])]  # far over the threshold
+        c.between_steps(time.monotonic() - 1.0)  # overdue: it runs, and ends late
+        assert c.collections == 1 and c.late == 1
+    del keep
