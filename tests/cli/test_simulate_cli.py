@@ -3,6 +3,8 @@
 import json
 from pathlib import Path
 
+import pytest
+
 from dphil.cli.main import main
 
 
@@ -37,6 +39,7 @@ def test_compare_writes_tables(tmp_path):
     assert data["periodic"]["channels"][0]["tc"] == 1000
 
 
+@pytest.mark.slow
 def test_two_ctrl_c_stop_simulate_with_its_figure_workers(tmp_path):
     """Two Ctrl-C at the terminal (SIGINT to the process group, 50 ms apart) while the figure
     workers run: exit 130 at once, one line, no process left."""

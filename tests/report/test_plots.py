@@ -30,7 +30,8 @@ def test_run_figures_writes_every_figure(paper, tmp_path):
     assert all(f.stat().st_size > 5_000 for f in files)
 
 
-@pytest.mark.parametrize("scenario", ["paper", "setpoint-moves"])
+@pytest.mark.parametrize("scenario", ["paper", pytest.param("setpoint-moves",
+                                                             marks=pytest.mark.slow)])
 def test_a_figure_pool_draws_the_same_files(scenario, tmp_path):
     """The figures drawn by FigurePool's worker processes are the files drawn in-process,
     byte for byte (they draw from the same decimated FigureData); a moving set point too."""
@@ -62,6 +63,7 @@ def test_figure_data_is_small_and_decimated(paper):
     assert d.only(["intervals"]).intervals.keys() == d.intervals.keys()
 
 
+@pytest.mark.slow
 def test_figures_of_a_killed_worker_are_drawn_here(paper, tmp_path, caplog):
     """A figure worker that dies (OOM killer, a stray SIGKILL) costs time, not figures."""
     import os
