@@ -11,7 +11,7 @@ from __future__ import annotations
 import os
 from collections.abc import Callable
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
@@ -30,7 +30,6 @@ from dphil.run.sim import RunResult
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
-    from dphil.report.figpool import FigurePool
 
 __all__ = ["FIGURES", "MAX_POINTS", "STATIC", "draw", "envelope", "figure1", "run_figures",
            "start_figures", "stride", "wrap_gaps"]
@@ -223,14 +222,22 @@ def draw(name: str, data: FigureData | None, out: Path) -> Path:
     return fn(_pyplot(), data, out / name)  # type: ignore[arg-type]
 
 
-def run_figures(res: RunResult, out: Path, pool: FigurePool | None = None) -> list[Path]:
+class Drawers(Protocol):
+    """What draws figures elsewhere (dphil.report.figpool.FigurePool)."""
+
+    def start(self, data: FigureData, out: Path) -> Callable[[], list[Path]]:
+        """Start drawing every figure of FIGURES; the function returned waits for the files."""
+        ...
+
+
+def run_figures(res: RunResult, out: Path, pool: Drawers | None = None) -> list[Path]:
     """Figures 1 and 4-7 for one run: hysteresis, trajectory, eta, tau, trigger intervals,
     lambda-hat, inputs; drawn by ``pool``'s processes if given, else here."""
     return start_figures(res, out, pool)()
 
 
 def start_figures(res: RunResult, out: Path,
-                  pool: FigurePool | None = None) -> Callable[[], list[Path]]:
+                  pool: Drawers | None = None) -> Callable[[], list[Path]]:
     """Start drawing :func:`run_figures`: with a ``pool``, its workers draw while the caller
     goes on; the returned function waits and gives the files (without a pool, it draws)."""
     out.mkdir(parents=True, exist_ok=True)
