@@ -8,6 +8,7 @@ rejects unknown keys, so that a typo in a scenario file is an error naming the f
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import types
 import typing
@@ -137,6 +138,14 @@ def _convert(value: Any, tp: Any, where: str) -> Any:
     raise ConfigError(f"{where}: unsupported field type {_type_name(tp)}")
 
 
+@functools.cache
+def _hints_and_fields(cls: Any) -> tuple[dict[str, Any], dict[str, dataclasses.Field[Any]]]:
+    """A dataclass's resolved field types and its fields, worked out once per class
+    (``typing.get_type_hints`` compiles every string annotation each time it is called)."""
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    return typing.get_type_hints(cls), fields
+
+
 def from_mapping(cls: type[T], data: Mapping[str, Any], where: str) -> T:
     """Build dataclass ``cls`` from ``data``; missing keys take defaults, unknown keys fail.
 
@@ -147,8 +156,7 @@ def from_mapping(cls: type[T], data: Mapping[str, Any], where: str) -> T:
     """
     if not isinstance(data, Mapping):
         raise ConfigError(f"{_here(where)}: expected a table, got {type(data).__name__}")
-    hints = typing.get_type_hints(cls)
-    fields = {f.name: f for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
+    hints, fields = _hints_and_fields(typing.cast(Any, cls))
     unknown = sorted(set(data) - set(fields))
     if unknown:
         raise ConfigError(
