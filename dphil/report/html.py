@@ -21,6 +21,7 @@ from dphil.busload.report import CSS, _f, _html_table, _png
 from dphil.errors import ReportInputError
 from dphil.report.faults import faults_section
 from dphil.report.paper import PAPER_TABLE2, PAPER_TABLE3, RUNS, fmt_number
+from dphil.report.timing import timing_section
 from dphil.run.schema import RunSummary
 
 #: Figure file stem prefix -> caption naming the paper's figure.
@@ -341,6 +342,7 @@ def render(out_dir: Path, title: str | None = None, plots: bool | None = None) -
         tuned = _load_json(out_dir / "tuned-paper" / "summary.json")
         if tuned is not None and "self" in comparison:
             parts.append(faithful_section(comparison["self"], tuned))
+    parts.append(timing_section(summary))
     parts.append(faults_section(summary))
     busload = _load_json(out_dir / "busload.json")
     if busload:
