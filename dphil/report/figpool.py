@@ -30,23 +30,25 @@ from types import TracebackType
 from typing import Any
 
 from dphil.report.figdata import FigureData
+from dphil.run.signals import STOP_SIGNALS
 
 log = logging.getLogger(__name__)
 
 #: Worker processes (this machine class has 2 cores; the figures are 7 similar jobs).
 WORKERS = 2
-
-
-_STOP = (signal.SIGINT, signal.SIGTERM)
+#: The run figures, slowest to draw first (measured: Fig. 5 has 8 axes), so that the workers
+#: finish together; a figure not named here goes last.
+SLOWEST_FIRST = ("fig5_trigger_intervals.png", "fig7_inputs.png", "fig4c_tau.png",
+                 "fig4b_eta.png", "fig6_lambda_hat.png", "fig4a_trajectory.png")
 
 
 @contextlib.contextmanager
 def _signals_blocked() -> Any:
-    """SIGINT and SIGTERM held back in this thread (where the OS can); delivered at the end."""
+    """The stop signals held back in this thread (where the OS can); delivered at the end."""
     if not hasattr(signal, "pthread_sigmask"):
         yield
         return
-    old = signal.pthread_sigmask(signal.SIG_BLOCK, _STOP)
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)
     try:
         yield
     finally:
@@ -73,7 +75,7 @@ def _warm(parent: int) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
     if hasattr(signal, "pthread_sigmask"):  # forked while the parent held them back
-        signal.pthread_sigmask(signal.SIG_UNBLOCK, _STOP)
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, STOP_SIGNALS)
     _die_with(parent)
     from dphil.report.plots import _pyplot
 
@@ -135,16 +137,15 @@ class FigurePool:
     def start(self, data: FigureData, out: Path) -> Callable[[], list[Path]]:
         """Start drawing every run figure (dphil.report.plots.FIGURES) of ``data`` into
         ``out``; the returned function waits and gives the files, in FIGURES' order."""
-        from dphil.report.plots import FIGURES, draw
+        from dphil.report.plots import FIGURES, draw_all
 
         self.launch()
         if self._ex is None:
-            return lambda: [draw(name, data, out) for name in FIGURES]
+            return lambda: draw_all(data, out)
         ex = self._ex
         jobs = {name: job for name, (where, job) in self._early.items() if where == out}
-        # the slowest figures first, so that two workers finish together
-        order = sorted(set(FIGURES) - set(jobs),
-                       key=lambda n: -len(FIGURES[n][1]) - 10 * ("fig5" in n))
+        rank = {name: i for i, name in enumerate(SLOWEST_FIRST)}
+        order = sorted(set(FIGURES) - set(jobs), key=lambda n: rank.get(n, len(rank)))
         for name in order:
             try:
                 jobs[name] = ex.submit(_draw, name, data.only(FIGURES[name][1]), str(out))

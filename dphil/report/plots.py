@@ -31,8 +31,8 @@ if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
 
-__all__ = ["FIGURES", "MAX_POINTS", "STATIC", "draw", "envelope", "figure1", "run_figures",
-           "start_figures", "stride", "wrap_gaps"]
+__all__ = ["FIGURES", "MAX_POINTS", "STATIC", "draw", "draw_all", "envelope", "figure1",
+           "run_figures", "start_figures", "stride", "wrap_gaps"]
 
 
 def _pyplot() -> Any:
@@ -244,4 +244,9 @@ def start_figures(res: RunResult, out: Path,
     data = figure_data(res)
     if pool is not None:
         return pool.start(data, out)
-    return lambda: [draw(name, data, out) for name in FIGURES]
+    return lambda: draw_all(data, out)
+
+
+def draw_all(data: FigureData, out: Path) -> list[Path]:
+    """Every figure of :data:`FIGURES`, drawn here, in order."""
+    return [draw(name, data, out) for name in FIGURES]

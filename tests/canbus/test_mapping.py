@@ -519,6 +519,16 @@ def _partial() -> dict[str, Any]:
     return tables
 
 
+def _refusal(old: str, new: str) -> str:
+    """The ConfigError text of the vendor DBC with ``old`` replaced by ``new``."""
+    text = DBC.read_text()
+    assert old in text
+    db = cantools.database.load_string(text.replace(old, new, 1), strict=True)
+    with pytest.raises(ConfigError) as info:
+        MappedCodec(db, TABLES, "mapping.toml")
+    return str(info.value)
+
+
 @pytest.mark.parametrize(("old", "new", "expected"), [
     ("PitchSetpoint : 16|16@1- (0.01,0)", "PitchSetpoint : 16|16@1- (0,0)",
      "mapping.toml: commands.p1.signal: signal TCU_Cmd_1.PitchSetpoint has DBC factor 0: a "
@@ -528,12 +538,8 @@ def _partial() -> dict[str, Any]:
      "factor 0"),
 ])
 def test_a_vendor_dbc_signal_with_factor_0_is_refused(old: str, new: str, expected: str) -> None:
-    text = DBC.read_text()
-    assert old in text
-    db = cantools.database.load_string(text.replace(old, new, 1), strict=True)
-    with pytest.raises(ConfigError) as info:
-        MappedCodec(db, TABLES, "mapping.toml")
-    assert expected in str(info.value), str(info.value)
+    msg = _refusal(old, new)
+    assert expected in msg, msg
 
 
 @pytest.mark.parametrize(("old", "new", "expected"), [
@@ -556,13 +562,9 @@ def test_a_vendor_dbc_signal_with_factor_0_is_refused(old: str, new: str, expect
 ])
 def test_a_vendor_dbc_factor_too_small_or_too_large_is_refused(old: str, new: str,
                                                                expected: str) -> None:
-    text = DBC.read_text()
-    assert old in text
-    db = cantools.database.load_string(text.replace(old, new, 1), strict=True)
-    with pytest.raises(ConfigError) as info:
-        MappedCodec(db, TABLES, "mapping.toml")
-    assert expected in str(info.value), str(info.value)
-    assert "\n" not in str(info.value)
+    msg = _refusal(old, new)
+    assert expected in msg, msg
+    assert "\n" not in msg
 
 
 REAL = [np.float32(0.5), np.float64(-0.25), np.int64(1), np.int8(-1), True, 0, Fraction(1, 4)]
