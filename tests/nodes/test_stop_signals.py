@@ -78,5 +78,11 @@ def test_signals_always_leave_pitch_at_zero(first, second, delay_s, rc, tmp_path
     last = last_pitch(tmp_path / "sent.txt")
     assert {ch: last[ch] for ch in PITCH} == {ch: 0.0 for ch in PITCH}  # bearing may stay
     report = json.loads((tmp_path / "report.json").read_text())
-    assert report["signals"] == (2 if second is not None else 1)
+    # a signal that arrives while the same one is still pending is merged with it (by the kernel,
+    # or by Python's handler, which runs once for any number of trips): 1 ms apart under load,
+    # two can count as one
+    sent = 2 if second is not None else 1
+    assert 1 <= report["signals"] <= sent
+    if second is not None and second != first:
+        assert report["signals"] == 2  # different signals are never merged
     assert report["safety"]["armed"] is True
