@@ -27,6 +27,19 @@ if TYPE_CHECKING:
     from dphil.scenario import Scenario
 
 
+def _spin_ms(text: str) -> float:
+    import math
+
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not (math.isfinite(value) and 0 <= value <= 10):
+        raise argparse.ArgumentTypeError(f"must be a number of milliseconds from 0 to 10, got "
+                                         f"{text!r}")
+    return value
+
+
 def _positive_seconds(text: str) -> float:
     import math
 
@@ -79,6 +92,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="transmission policy of the controller (default self)")
     p.add_argument("--period", type=float, default=None, metavar="S",
                    help="period for periodic policies (default dt)")
+    p.add_argument("--spin-ms", type=_spin_ms, default=0.5, metavar="MS",
+                   help="realtime, one process: busy-wait this long before each step instead "
+                        "of sleeping (default 0.5; 0 to 10; a longer spin cuts the lateness of "
+                        "a late wake-up and costs that share of a core: 5 ms of 10 is half)")
     p.add_argument("--timeout", type=_positive_seconds, default=30.0, metavar="S",
                    help="lockstep: how long a node waits for its next frame (default 30 s)")
     p.add_argument("--ready-timeout", type=_positive_seconds, default=None, metavar="S",
@@ -123,7 +140,7 @@ def _options(args: argparse.Namespace, sc: Any) -> tuple[Any, Any]:
                       mode=args.mode, processes=args.processes, trigger=args.trigger,
                       period_s=args.period, stuffing=args.stuffing, timeout_s=args.timeout,
                       launch=args.launch, log_format=args.log_format,
-                      ready_timeout_s=args.ready_timeout)
+                      ready_timeout_s=args.ready_timeout, spin_s=args.spin_ms / 1e3)
     return sc, opts
 
 

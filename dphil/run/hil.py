@@ -133,17 +133,24 @@ def _drive(ports: list[BusPort], opts: HilOptions, n: int, dt: float, monitor: B
            progress: Any, t_start: list[float]) -> tuple[dict[str, Any] | None, bool]:
     """Lockstep or real time; returns how real time was scheduled and whether Ctrl-C (or
     SIGTERM, as the CLI maps it) ended the run early."""
-    try:
-        if opts.mode == "lockstep":
+    if opts.mode == "lockstep":
+        try:
             run_inprocess(ports, n, dt, monitor, progress, opts.timeout_s)
-            return None, False
-        with pacing(len(ports), opts.sched_fifo) as how:
+        except KeyboardInterrupt:  # keep what was run, say so
+            return None, True
+        return None, False
+    stopped = False
+    try:
+        with pacing(len(ports), opts.sched_fifo, opts.spin_s) as how:
             t_start[0] = time.monotonic() + 0.2
-            run_paced(ports, n, dt, t_start[0], monitor, progress,
-                      settle_s=0.05 if opts.interface == "socketcan" else 0.0)
-        return how.to_dict(), False
-    except KeyboardInterrupt:  # keep what was run, say so
+            try:
+                run_paced(ports, n, dt, t_start[0], monitor, progress, spin_s=opts.spin_s,
+                          settle_s=0.05 if opts.interface == "socketcan" else 0.0)
+            except KeyboardInterrupt:  # keep what was run and how it was scheduled, say so
+                stopped = True
+    except KeyboardInterrupt:  # while the pacing was being set up or put back
         return None, True
+    return how.to_dict(), stopped
 
 
 def _run_result(sc: Scenario, opts: HilOptions, ports: list[BusPort], n: int, wall: float,
@@ -151,7 +158,8 @@ def _run_result(sc: Scenario, opts: HilOptions, ports: list[BusPort], n: int, wa
     plant, controller = ports[0].node, ports[1].node
     assert isinstance(plant, PlantNode) and isinstance(controller, ControllerNode)
     loop = Loop(plant, controller, [p.node for p in ports[2:] if isinstance(p.node, ThrusterEcu)])
-    loop.plant.finish(n)
+    for p in ports:  # every node, also after Ctrl-C: the rows a node still holds are written
+        p.node.finish(n)
     return RunResult(sc, opts.trigger, sc.run.seed if seed is None else seed, n, wall,
                      collect_traces(loop), loop.controller.tx,
                      {p.node.name: p.stats.sent for p in ports}, opts.period_s,

@@ -47,6 +47,9 @@ class HilOptions:
     extra_env: dict[str, str] = field(default_factory=dict)
     #: realtime, one process: try SCHED_FIFO for the pacing thread (kept only if permitted)
     sched_fifo: bool = True
+    #: realtime, one process: busy-wait this long before each deadline instead of sleeping
+    #: (a longer spin lowers the lateness a late wake-up causes and costs that share of a core)
+    spin_s: float = 0.0005
     #: the bus log's format (dphil.canbus.logformats.LOG_FORMATS): DIR/bus.log, bus.asc, ...
     log_format: str = "candump"
     #: --processes: how long every node process may take to say it is listening (None: the

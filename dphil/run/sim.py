@@ -178,7 +178,8 @@ def run_loop(loop: Loop, sc: Scenario, transport: Transport, n_steps: int,
                 publish(k, node, out)
         if progress is not None and k % every == 0:
             progress(k, n_steps, getattr(transport, "sent", 0))
-    loop.plant.finish(n_steps)
+    for node in loop.nodes:
+        node.finish(n_steps)
 
 
 def collect_traces(loop: Loop) -> dict[str, np.ndarray]:

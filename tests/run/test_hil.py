@@ -100,3 +100,29 @@ def test_cli_hil_processes_need_socketcan(tmp_path, capsys):
 
     assert main(["hil", "--processes", "--out", str(tmp_path)]) == 2
     assert "socketcan" in capsys.readouterr().err
+
+
+def test_realtime_spin_is_the_one_asked_for_and_ctrl_c_keeps_the_scheduling(tmp_path):
+    sc = load_scenario("paper", ["run.duration_s=2.0"])
+
+    def stop_at_half(k: int, *_: object) -> None:
+        if k >= 100:
+            raise KeyboardInterrupt
+
+    hil = run_hil(sc, HilOptions(mode="realtime", spin_s=0.002), tmp_path, progress=stop_at_half)
+    s = hil.summary()
+    assert s["interrupted"] is True and 0.9 < s["duration_s"] < 2.0  # the 100 steps done
+    assert s["bounded"]["finite"] is True  # the controller's last rows were written too
+    rt = s["realtime"]  # an interrupted run still says how it was paced
+    assert rt is not None and rt["spin_ms"] == 2.0 and rt["nodes"] == 8
+
+
+def test_cli_spin_ms_out_of_range_is_one_line(capsys):
+    from dphil.cli.main import main
+
+    for bad in ("11", "-1", "nan", "fast"):
+        with pytest.raises(SystemExit) as stop:
+            main(["hil", "--mode", "realtime", "--spin-ms", bad, "--duration", "1"])
+        assert stop.value.code == 2
+        err = capsys.readouterr().err
+        assert "--spin-ms" in err and "0 to 10" in err and "Traceback" not in err, err
