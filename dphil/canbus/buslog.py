@@ -16,6 +16,7 @@ from typing import Any
 import can
 
 from dphil.canbus.codec import Codec
+from dphil.canbus.dbcfile import load_dbc
 from dphil.protocol.messages import Message
 from dphil.resources import dbc_path
 
@@ -36,12 +37,10 @@ class FrameTap:
     """A transport tap (``tap(k, sender, msg)``) writing encoded frames to a candump log."""
 
     def __init__(self, path: Path, dt_s: float, channel: str = "vcan0") -> None:
-        import cantools
-
         self.dt = dt_s
         self.channel = channel
         self.file = open(path, "w", encoding="utf-8")  # noqa: SIM115 (closed by close())
-        self._db: Any = cantools.database.load_file(str(dbc_path()), strict=True)
+        self._db: Any = load_dbc(dbc_path())
         self.codecs: dict[str, Codec] = {}  # per sender: its own alive counters
         self._first_ts: float | None = None
         self._k = -1

@@ -24,7 +24,6 @@ from pathlib import Path
 from typing import Any
 
 import can
-import cantools
 from cantools.database.errors import EncodeError as _CantoolsEncodeError
 
 from dphil.canbus import compiled as _compiled
@@ -32,6 +31,7 @@ from dphil.canbus import e2e
 from dphil.canbus.compiled import NMT_VALUES as _NMT_VALUES
 from dphil.canbus.compiled import _attr, _Field, _Spec
 from dphil.canbus.dbccheck import check_message
+from dphil.canbus.dbcfile import load_dbc
 from dphil.canbus.decoding import (
     CodecStats,
     DecodeResult,
@@ -191,7 +191,7 @@ class Codec:
         """Load a DBC (None: the packaged ``dphil.dbc``); bad files raise with the path named."""
         path = Path(path) if path is not None else dbc_path()
         try:
-            db = cantools.database.load_file(str(path), strict=True)
+            db = load_dbc(path)
         except FileNotFoundError:
             raise
         except Exception as exc:

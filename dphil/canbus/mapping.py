@@ -24,7 +24,6 @@ from pathlib import Path
 from typing import Any
 
 import can
-import cantools
 
 from dphil.canbus import e2e
 from dphil.canbus.codec import (
@@ -35,6 +34,7 @@ from dphil.canbus.codec import (
     ReceiverCounters,
 )
 from dphil.canbus.codec import _key_of_msg as _key_of
+from dphil.canbus.dbcfile import load_dbc
 from dphil.canbus.decoding import (
     DecodeResult,
     Passed,
@@ -116,7 +116,7 @@ class MappedCodec(MappingBuilder):
         if not mapping_path.is_file():
             raise ConfigError(f"mapping file {mapping_path} does not exist")
         try:
-            db = cantools.database.load_file(str(dbc_path), strict=True)
+            db = load_dbc(dbc_path)
         except Exception as exc:
             raise ConfigError(f"{dbc_path}: not a valid DBC: {' '.join(str(exc).split())}"
                               ) from exc

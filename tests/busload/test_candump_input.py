@@ -11,9 +11,11 @@ from hypothesis import strategies as st
 from dphil.busload.meter import BusLoadMeter, analyse_log, read_candump
 from dphil.canbus.framebits import frame_bits
 from tests.busload.framelog import recorded
+from tests.support.examples import examples
 
 TMP = settings(
-    max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+    max_examples=examples(60), deadline=None,
+    suppress_health_check=[HealthCheck.function_scoped_fixture],
 )
 
 
@@ -74,7 +76,8 @@ def test_raw_dlc_changes_the_bits_of_the_example_in_the_issue(tmp_path: Path) ->
 
 
 @settings(
-    max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+    max_examples=examples(150), deadline=None,
+    suppress_health_check=[HealthCheck.function_scoped_fixture],
 )
 @given(
     ext=st.booleans(),
@@ -133,7 +136,8 @@ def test_bad_raw_dlc_is_a_bad_line(tmp_path: Path, frame: str) -> None:
 
 
 @settings(
-    max_examples=100, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+    max_examples=examples(100), deadline=None,
+    suppress_health_check=[HealthCheck.function_scoped_fixture],
 )
 @given(st.integers(0x20000000, 0xFFFFFFFF))
 def test_id_flag_bits_are_a_bad_line_not_masked(tmp_path: Path, can_id: int) -> None:

@@ -12,6 +12,7 @@ from dphil.busload.keys import KeyRegistry
 from dphil.busload.keytable import KeyTable, _slots
 from dphil.busload.meter import BusLoadMeter, IdInfo, Names, raw_name
 from dphil.busload.names import raw_names
+from tests.support.examples import examples
 
 
 def _registry(names: Names | None = None) -> tuple[KeyRegistry, list[tuple[list[int], ...]]]:
@@ -23,7 +24,7 @@ def _first_seen(values: list[int]) -> dict[int, int]:
     return {v: i for i, v in enumerate(dict.fromkeys(values))}
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=examples(60), deadline=None)
 @given(seed=st.integers(0, 2**32 - 1), ids=st.integers(1, 3000), chunks=st.integers(1, 12),
        std=st.floats(0, 1))
 def test_chunks_and_single_keys_number_ids_as_first_seen(

@@ -18,6 +18,7 @@ from dphil.canbus.framebits import frame_bits, message_bits
 from dphil.protocol.messages import Command, Heartbeat, NodeId, SimAck, SimSync
 from dphil.resources import dbc_path
 from tests.busload.framelog import FrameLog, recorded
+from tests.support.examples import examples
 
 
 def _variety(n: int = 300, seed: int = 3) -> list[can.Message]:
@@ -139,7 +140,7 @@ def _brute_peak(ts: np.ndarray, bits: np.ndarray, w: float) -> int:
     return max(int(bits[(ts >= t) & (ts < t + w)].sum()) for t in ts)
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=examples(60), deadline=None)
 @given(
     st.lists(st.tuples(st.floats(0, 5), st.integers(0, 8)), min_size=1, max_size=60),
     st.sampled_from([0.01, 0.1, 1.0]),

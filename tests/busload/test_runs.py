@@ -8,6 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from dphil.busload.runs import SEQUENTIAL_RUN, SHORT_RUN, Runs
+from tests.support.examples import examples
 
 SPANS = st.lists(st.one_of(st.integers(1, 4), st.integers(1, 3 * SEQUENTIAL_RUN),
                            st.integers(1, 300)), min_size=1, max_size=400)
@@ -21,7 +22,7 @@ def _case(spans: list[int], seed: int) -> tuple[np.ndarray, np.ndarray]:
     return groups, x
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=examples(200), deadline=None)
 @given(spans=SPANS, seed=st.integers(0, 2**32 - 1))
 def test_runs_equal_reduceat(spans: list[int], seed: int) -> None:
     groups, x = _case(spans, seed)

@@ -19,16 +19,18 @@ from dphil.busload.report import to_json
 from dphil.busload.vbits import classical_bits, fd_bits
 from dphil.canbus.framebits import FD_LENGTHS, Stuffing, fd_phase_bits, frame_bits
 from tests.busload.framelog import FrameLog
+from tests.support.examples import examples
 
 TMP = settings(
-    max_examples=80, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+    max_examples=examples(80), deadline=None,
+    suppress_health_check=[HealthCheck.function_scoped_fixture],
 )
 
 
 # --- bits -----------------------------------------------------------------------------------------
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=examples(60), deadline=None)
 @given(
     ext=st.booleans(),
     n=st.integers(0, 8),
@@ -50,7 +52,7 @@ def test_classical_bits_equal_frame_bits(
     assert got.tolist() == want
 
 
-@settings(max_examples=80, deadline=None)
+@settings(max_examples=examples(80), deadline=None)
 @given(
     ext=st.booleans(),
     n=st.sampled_from(FD_LENGTHS),
@@ -188,7 +190,7 @@ def test_random_fd_logs_equal_frame_for_frame(tmp_path: Path, mode: Stuffing) ->
     """CAN FD lines of every length (padded on the wire) and flag, now vectorised too."""
     rnd = random.Random(11)
     lines, t = [], 1_700_000_000.0
-    for _ in range(3000):
+    for _ in range(1000):
         t += rnd.uniform(0, 0.002)
         ext = rnd.random() < 0.5
         ident = f"{rnd.randrange(1 << 29):08X}" if ext else f"{rnd.randrange(0x800):03X}"

@@ -28,6 +28,7 @@ from dphil.protocol.messages import (
     ThrusterFeedback,
 )
 from dphil.resources import dbc_path
+from tests.support.examples import examples
 
 CODEC = Codec.from_dbc()
 PITCH_STEP = 1 / 32767
@@ -265,7 +266,7 @@ def test_fd_frame_on_a_classical_command_rejected_and_counted() -> None:
     assert rx.decode(good).ok  # the same payload as a classical frame is applied
 
 
-@settings(max_examples=400, deadline=None)
+@settings(max_examples=examples(400), deadline=None)
 @given(
     st.sampled_from(
         [

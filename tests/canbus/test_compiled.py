@@ -28,6 +28,7 @@ from dphil.protocol.messages import (
     SimSync,
     ThrusterFeedback,
 )
+from tests.support.examples import examples
 
 CODEC = Codec.from_dbc()
 DB = CODEC.db
@@ -90,7 +91,7 @@ messages = st.one_of(
 )
 
 
-@settings(max_examples=100)
+@settings(max_examples=examples(100))
 @given(st.lists(messages, min_size=1, max_size=20))
 def test_encode_and_quantize_equal_the_reference(msgs: list[Any]) -> None:
     fast, ref = pair()
@@ -134,7 +135,7 @@ valid = st.one_of(
 )
 
 
-@settings(max_examples=100)
+@settings(max_examples=examples(100))
 @given(st.lists(valid, min_size=1, max_size=30), st.data())
 def test_valid_messages_round_trip_as_the_reference(msgs: list[Any], data: Any) -> None:
     """Frames of valid messages (some dropped, some repeated: counters skip and repeat) decode
@@ -181,7 +182,7 @@ protected = st.sampled_from(IDS).flatmap(lambda arb: st.binary(
     min_size=LENGTH[arb], max_size=LENGTH[arb]).map(lambda d: _frame(arb, _with_crc(arb, d))))
 
 
-@settings(max_examples=100)
+@settings(max_examples=examples(100))
 @given(st.lists(st.one_of(frames, protected, protected), min_size=1, max_size=40),
        st.integers(1, 14))
 def test_decode_equals_the_reference_on_any_frame(seq: list[can.Message], max_delta: int

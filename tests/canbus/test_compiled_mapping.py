@@ -30,6 +30,7 @@ from dphil.protocol.messages import (
     ThrusterStatus,
 )
 from tests.canbus.test_mapping import SMALL_DBC, SMALL_MAPPING
+from tests.support.examples import examples
 
 ROOT = Path(__file__).resolve().parents[2]
 LAYOUTS = {
@@ -80,7 +81,7 @@ messages = st.one_of(
 )
 
 
-@settings(max_examples=60)
+@settings(max_examples=examples(60))
 @given(st.sampled_from(sorted(LAYOUTS)), st.lists(messages, min_size=1, max_size=15))
 def test_encode_quantize_and_sender_state_equal_the_reference(layout: str,
                                                              msgs: list[Any]) -> None:
@@ -142,7 +143,7 @@ def frames(draw: Any, codec: MappedCodec) -> can.Message:
                        is_error_frame=draw(st.booleans()) and draw(st.booleans()), check=False)
 
 
-@settings(max_examples=60)
+@settings(max_examples=examples(60))
 @given(st.sampled_from(sorted(LAYOUTS)), st.data())
 def test_decode_equals_the_reference_on_any_frame(layout: str, data: Any) -> None:
     fast, ref = pair(layout)

@@ -29,6 +29,7 @@ from dphil.canbus.faultspec import (
 from dphil.canbus.port import BusPort
 from dphil.config import ConfigError, from_mapping
 from dphil.protocol.messages import Command, NodeId, PositionMeasurement, SimAck, ThrusterFeedback
+from tests.support.examples import examples
 
 CODEC = Codec.from_dbc()
 DT = 0.01
@@ -586,7 +587,7 @@ _spec = st.one_of(
 _IDS = [0x010, 0x101, 0x102, 0x107, 0x120, 0x181, 0x681, 0x701, 0x702, 0x711, 0x7FF]
 
 
-@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=examples(60), deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(specs=st.lists(_spec, max_size=6), seed=st.integers(0, 2**32),
        role=st.sampled_from(ROLES), mode=st.sampled_from(["auto", "rx"]),
        traffic=st.lists(st.tuples(st.sampled_from(_IDS), st.integers(0, 8)), max_size=60))

@@ -22,6 +22,7 @@ from dphil.canbus.framebits import (
     frame_bits,
     message_bits,
 )
+from tests.support.examples import examples
 
 # --- independent reference: explicit bit lists, bit-wise CRC, explicit stuff-bit insertion ----
 
@@ -164,7 +165,7 @@ def test_remote_frames(ext: bool, dlc: int) -> None:
         assert got == ref_classical(0x2A5, b"", ext, rtr=True, dlc=dlc)[mode]
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=examples(300), deadline=None)
 @given(
     st.booleans(),
     st.integers(0, 0x1FFFFFFF),
@@ -179,7 +180,7 @@ def test_exact_random_classical(ext: bool, can_id: int, data: bytes) -> None:
     assert BitCounter("exact").classical(can_id, ext, False, len(data), data) == got
 
 
-@settings(max_examples=100, deadline=None)
+@settings(max_examples=examples(100), deadline=None)
 @given(st.booleans(), st.integers(0, 0x1FFFFFFF), st.binary(max_size=64), st.booleans())
 def test_exact_random_fd(ext: bool, can_id: int, data: bytes, brs: bool) -> None:
     can_id = can_id if ext else can_id & 0x7FF
@@ -226,7 +227,7 @@ def fd_frames(draw: st.DrawFn) -> tuple[int, bytes, bool, bool, bool]:
         st.booleans())
 
 
-@settings(max_examples=400, deadline=None)
+@settings(max_examples=examples(400), deadline=None)
 @given(fd_frames())
 def test_fd_tables_equal_the_bit_by_bit_reference(frame: tuple[int, bytes, bool, bool, bool]
                                                   ) -> None:
@@ -240,7 +241,7 @@ def test_fd_tables_equal_the_bit_by_bit_reference(frame: tuple[int, bytes, bool,
         assert nominal + got == total
 
 
-@settings(max_examples=400, deadline=None)
+@settings(max_examples=examples(400), deadline=None)
 @given(st.integers(1, 600).flatmap(lambda n: st.tuples(st.just(n), st.integers(0, 2**n - 1))),
        st.integers(0, 80))
 def test_fd_stuff_count_equals_the_reference_on_any_stream(stream: tuple[int, int],

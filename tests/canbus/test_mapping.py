@@ -39,6 +39,7 @@ from dphil.protocol.messages import (
     ThrusterFeedback,
     ThrusterStatus,
 )
+from tests.support.examples import examples
 
 ROOT = Path(__file__).resolve().parents[2]
 DBC = ROOT / "examples" / "realbus" / "thrusters.dbc"
@@ -301,7 +302,7 @@ MAPPED_IDS = sorted({i for cls in (Command, ThrusterFeedback, PositionMeasuremen
                      for i in fresh().ids_of(cls)})
 
 
-@settings(max_examples=400, deadline=None)
+@settings(max_examples=examples(400), deadline=None)
 @given(st.sampled_from([*MAPPED_IDS, 0x123, 0x0CFF1181, 0x1FFFFFFF]), st.binary(max_size=8),
        st.booleans(), st.booleans(), st.booleans())
 def test_decode_never_raises(arb: int, data: bytes, extended: bool, remote: bool,
@@ -316,7 +317,7 @@ def test_decode_never_raises(arb: int, data: bytes, extended: bool, remote: bool
     assert c.stats.total() == 1
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=examples(200), deadline=None)
 @given(st.sampled_from(MAPPED_IDS), st.binary(min_size=8, max_size=8))
 def test_any_payload_with_a_valid_crc_decodes_or_is_out_of_range(arb: int, data: bytes) -> None:
     c = fresh()
@@ -599,7 +600,7 @@ def test_encode_refuses_what_is_not_a_real_number(value: Any) -> None:
                 assert str(info.value).startswith(f"{where}{value!r} is not a"), info.value
 
 
-@settings(max_examples=200)
+@settings(max_examples=examples(200))
 @given(st.sampled_from(CHANNELS), st.floats(), st.floats(), st.floats())
 def test_encode_raises_only_encode_errors(channel: str, a: float, b: float, c: float) -> None:
     codec = fresh()

@@ -16,6 +16,7 @@ from dphil.model.thrusters import Allocation
 from dphil.nodes.controller import ControllerNode
 from dphil.scenario import load_scenario
 from tests.control import numpy_reference as ref
+from tests.support.examples import examples
 
 SC = load_scenario("paper")
 MASS = SC.ship.mass_matrix()
@@ -45,7 +46,7 @@ def test_rbf_basis_eq11(x):
 
 
 @given(nu_st, vec(-0.5, 0.5), st.integers(0, 2**32 - 1), st.integers(1, 50))
-@settings(max_examples=60)
+@settings(max_examples=examples(60))
 def test_weight_law_eq22_and_output_eq10(x, v_e, seed, steps):
     new, old = RbfNetwork(SC.observer), ref.RbfNetwork(SC.observer)
     w = np.random.default_rng(seed).uniform(-0.2, 0.2, (SC.observer.nodes, 3))

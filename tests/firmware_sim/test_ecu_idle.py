@@ -11,6 +11,7 @@ from dphil.model.thrusters import ThrusterParams
 from dphil.protocol.messages import Command, Heartbeat, NmtCommand, NmtState, NodeId
 from dphil.scenario import ProtocolParams, WatchdogParams
 from firmware_sim.ecu import ThrusterEcu, _first_step_beyond
+from tests.support.examples import examples
 
 AZIMUTH = ThrusterParams("az", "azimuth", -30.0, 0.0, 150e3, xi=1.0, zeta=0.1, k_p=1.5,
                          pitch_rate_per_s=0.5, bearing_rate_deg_s=20.0)
@@ -57,7 +58,7 @@ def _run(cls: type[ThrusterEcu], number: int, params: ThrusterParams,
 @given(st.dictionaries(st.integers(0, 299), st.lists(_messages, max_size=3), max_size=25),
        st.booleans(), st.lists(st.tuples(st.floats(0.0, 3.0), st.floats(0.01, 1.0)),
                                max_size=2))
-@settings(max_examples=60)
+@settings(max_examples=examples(60))
 # an NMT STOP with the pitch away from zero, the controller alive: the ramp must go on
 @example({**_ALIVE, 0: [Command("p3", 0.8)], 50: [_HB, NmtCommand(0x02, 0)]}, False, [])
 @example({0: [Command("p3", 0.8)], 50: [NmtCommand(0x02, 0)]}, False, [])

@@ -22,6 +22,7 @@ from dphil.model.environment import (
     norsok_wind_spectrum,
     ursell_reflection,
 )
+from tests.support.examples import examples
 
 SHORT_S = 20.0  # duration for tests that only need a few steps
 
@@ -266,7 +267,7 @@ def test_paper_case_magnitudes(paper_env: Environment) -> None:
     assert np.all(np.isfinite(series["drift_earth_magnitude_n"]))
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=examples(200), deadline=None)
 @given(
     step=st.integers(0, 6000),
     psi=st.floats(-20.0, 20.0),

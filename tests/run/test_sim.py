@@ -67,6 +67,7 @@ def full_runs(paper):
     return simulate(paper, "self"), simulate(paper, "periodic")
 
 
+@pytest.mark.slow  # two 300-s runs; the 60-s run above checks the approach in the default run
 def test_paper_scenario_settles(full_runs):
     s = full_runs[0].summary()
     sk = s["metrics"]["station_keeping"]
@@ -78,6 +79,7 @@ def test_paper_scenario_settles(full_runs):
     assert s["bounded"]["w_hat_norm_max"] < 1.0
 
 
+@pytest.mark.slow
 def test_self_triggered_channels_and_budget(full_runs):
     st, per = (r.summary() for r in full_runs)
     for c in st["channels"]:

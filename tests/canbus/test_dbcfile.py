@@ -1,0 +1,44 @@
+"""DBC files parsed once per process version of the file, each caller with its own copy."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+
+from dphil.canbus import dbcfile
+from dphil.canbus.codec import Codec
+from dphil.errors import DbcError
+from dphil.resources import dbc_path
+
+
+def test_each_caller_gets_its_own_copy_of_one_parse(tmp_path: Path) -> None:
+    path = tmp_path / "a.dbc"
+    path.write_bytes(dbc_path().read_bytes())
+    a, b = dbcfile.load_dbc(path), dbcfile.load_dbc(path)
+    assert a is not b and [m.name for m in a.messages] == [m.name for m in b.messages]
+    a.messages.pop()  # one caller's change is not seen by the next
+    assert len(dbcfile.load_dbc(path).messages) == len(b.messages) == len(a.messages) + 1
+
+
+def test_an_edited_file_is_parsed_again(tmp_path: Path) -> None:
+    path = tmp_path / "a.dbc"
+    text = dbc_path().read_text()
+    path.write_text(text)
+    before = {m.name for m in dbcfile.load_dbc(path).messages}
+    path.write_text(text.replace("BO_ ", "BO_ ", 1).replace("Cmd_p1", "Cmd_q1"))
+    os.utime(path, ns=(1, 1))  # a different modification time even within one clock tick
+    after = {m.name for m in dbcfile.load_dbc(path).messages}
+    assert "Cmd_p1" in before and "Cmd_q1" in after and "Cmd_p1" not in after
+
+
+def test_missing_and_bad_files_fail_as_before(tmp_path: Path) -> None:
+    with pytest.raises(FileNotFoundError):
+        dbcfile.load_dbc(tmp_path / "none.dbc")
+    bad = tmp_path / "bad.dbc"
+    bad.write_text("BO_ not a dbc\n")
+    with pytest.raises(DbcError, match=r"bad\.dbc: not a valid DBC"):
+        Codec.from_dbc(bad)
+    with pytest.raises(DbcError, match=r"bad\.dbc: not a valid DBC"):
+        Codec.from_dbc(bad)  # a failed parse is not kept
