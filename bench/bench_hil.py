@@ -14,9 +14,10 @@ Run:  python bench/bench_hil.py [--repeat N] [--duration S] [--rt-duration S] [-
    scheduled instant, p50 / p99 / max, and how the pacing loop was scheduled.  Targets: p99
    < 1 ms, max < 5 ms on an idle machine.  The garbage collections the pacing loop ran between
    steps are counted (none runs inside a step).
-3. The platform's floor, the anchor of 2: the same pacing (sleep to 0.5 ms before each 10-ms
-   deadline, then spin; SCHED_FIFO where permitted; the GC collected and frozen) around a fixed
-   numpy workload and no dphil code, as long as the real-time run.  Whatever lateness this loop
+3. The platform's floor, the anchor of 2: the same pacing (sleep to the spin before each 10-ms
+   deadline, 1 ms unless --spin-ms says otherwise, then spin; SCHED_FIFO where permitted; the
+   GC collected and frozen) around a fixed numpy workload and no dphil code, as long as the
+   real-time run.  Whatever lateness this loop
    shows (a virtual machine whose vCPU the host resumes late, the timer tick) no pacing in dphil
    can remove.
 """
@@ -73,13 +74,13 @@ def lockstep(duration: float, repeat: int) -> None:
           f"({duration / med['inproc']:.1f}x); {load()}")
 
 
-def realtime(duration: float, fifo: bool) -> None:
+def realtime(duration: float, fifo: bool, spin_s: float) -> None:
     sc = load_scenario("paper", [f"run.duration_s={duration}"])
     print(f"\nreal time on inproc, paper scenario, {duration:g} s, dt {sc.run.dt_s * 1e3:g} ms; "
-          f"{load()}", flush=True)
+          f"spin {spin_s * 1e3:g} ms; {load()}", flush=True)
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory() as d:
-        res = run_hil(sc, HilOptions(mode="realtime", sched_fifo=fifo), Path(d))
+        res = run_hil(sc, HilOptions(mode="realtime", sched_fifo=fifo, spin_s=spin_s), Path(d))
     rt = res.realtime or {}
     print(f"  {time.perf_counter() - t0:.1f} s; {rt.get('describe', '')}; "
           f"{rt.get('gc_collections', 0)} collections between steps, longest "
@@ -95,7 +96,7 @@ def realtime(duration: float, fifo: bool) -> None:
           f"(target < 5); {load()}")
 
 
-def platform_floor(duration: float, fifo: bool, work: int = 150) -> None:
+def platform_floor(duration: float, fifo: bool, spin_s: float, work: int = 150) -> None:
     """Part 3: lateness of a paced loop with no dphil code (the anchor of the real-time run)."""
     import gc
 
@@ -118,7 +119,7 @@ def platform_floor(duration: float, fifo: bool, work: int = 150) -> None:
     try:
         for k in range(n):
             due = t0 + k * dt
-            left = due - mono() - 0.0005
+            left = due - mono() - spin_s
             if left > 0:
                 time.sleep(left)
             while mono() < due:
@@ -132,8 +133,8 @@ def platform_floor(duration: float, fifo: bool, work: int = 150) -> None:
         if policy != "SCHED_OTHER" and old is not None:
             os.sched_setscheduler(0, old[0], old[1])
     p50, p99, top = np.percentile(late * 1e3, [50, 99, 100])
-    print(f"\nplatform floor: the same pacing, {policy}, fixed numpy work ({work} small "
-          f"products per step), no dphil code, {duration:g} s")
+    print(f"\nplatform floor: the same pacing, {policy}, spin {spin_s * 1e3:g} ms, fixed numpy "
+          f"work ({work} small products per step), no dphil code, {duration:g} s")
     print(f"  lateness after the work: p50 {p50:.3f} ms, p99 {p99:.3f} ms, max {top:.3f} ms; "
           f"{int((late > 0.005).sum())} steps over 5 ms; {load()}")
 
@@ -147,13 +148,17 @@ def main() -> None:
                     help="real-time run, s (0: skip)")
     ap.add_argument("--no-fifo", action="store_true",
                     help="real time: do not try SCHED_FIFO for the pacing thread")
+    ap.add_argument("--spin-ms", default="1",
+                    help="real time: the spin before each deadline, ms; a comma list runs the "
+                         "real-time part and its floor once per value (default 1, as dphil hil)")
     args = ap.parse_args()
     print(f"{' '.join([os.path.basename(sys.executable), *sys.argv])}")
     if args.repeat > 0:
         lockstep(args.duration, args.repeat)
     if args.rt_duration > 0:
-        realtime(args.rt_duration, not args.no_fifo)
-        platform_floor(args.rt_duration, not args.no_fifo)
+        for spin_ms in (float(v) for v in args.spin_ms.split(",")):
+            realtime(args.rt_duration, not args.no_fifo, spin_ms / 1e3)
+            platform_floor(args.rt_duration, not args.no_fifo, spin_ms / 1e3)
 
 
 if __name__ == "__main__":

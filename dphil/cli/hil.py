@@ -92,9 +92,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="transmission policy of the controller (default self)")
     p.add_argument("--period", type=float, default=None, metavar="S",
                    help="period for periodic policies (default dt)")
-    p.add_argument("--spin-ms", type=_spin_ms, default=0.5, metavar="MS",
+    p.add_argument("--spin-ms", type=_spin_ms, default=1.0, metavar="MS",
                    help="realtime, one process: busy-wait this long before each step instead "
-                        "of sleeping (default 0.5; 0 to 10; a longer spin cuts the lateness of "
+                        "of sleeping (default 1; 0 to 10; a longer spin cuts the lateness of "
                         "a late wake-up and costs that share of a core: 5 ms of 10 is half)")
     p.add_argument("--timeout", type=_positive_seconds, default=30.0, metavar="S",
                    help="lockstep: how long a node waits for its next frame (default 30 s)")

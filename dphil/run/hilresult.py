@@ -12,6 +12,7 @@ from dphil.busload.meter import BusLoadMeter
 from dphil.canbus.codec import Codec
 from dphil.canbus.port import BusInfo
 from dphil.control.triggers import PolicyName
+from dphil.run.realtime import SPIN_S
 from dphil.run.roles import ROLES, accepted_ids
 from dphil.run.schema import (
     BusChannel,
@@ -49,7 +50,7 @@ class HilOptions:
     sched_fifo: bool = True
     #: realtime, one process: busy-wait this long before each deadline instead of sleeping
     #: (a longer spin lowers the lateness a late wake-up causes and costs that share of a core)
-    spin_s: float = 0.0005
+    spin_s: float = SPIN_S
     #: the bus log's format (dphil.canbus.logformats.LOG_FORMATS): DIR/bus.log, bus.asc, ...
     log_format: str = "candump"
     #: --processes: how long every node process may take to say it is listening (None: the

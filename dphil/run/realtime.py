@@ -37,8 +37,11 @@ import numpy as np
 from dphil.canbus.port import BusPort
 from dphil.run.lockstep import pending_counter
 
-#: spin (busy-wait) the last this-many seconds before each deadline of the pacing loop
-SPIN_S = 0.0005
+#: spin (busy-wait) the last this-many seconds before each deadline of the pacing loop: a
+#: tenth of a 10-ms step's core.  Measured on a 2-core Firecracker VM (bench/bench_hil.py
+#: --spin-ms 0.5,1,2,5, 30 s each): worst node p99 1.26 / 0.99 / 1.01 / 0.93 ms, max 3.5 / 2.3
+#: / 1.4 / 1.7 ms; past 1 ms the p99 is the work of stepping eight nodes after a wake-up
+SPIN_S = 0.001
 #: SCHED_FIFO priority asked for the pacing thread (1..99; low: above every SCHED_OTHER task)
 FIFO_PRIORITY = 10
 #: a garbage collection is started between steps only if at least this long is left before
@@ -107,7 +110,7 @@ class Pacing:
 
     def describe(self) -> str:
         """One line, e.g. "one pacing thread for 8 nodes, SCHED_OTHER (SCHED_FIFO not
-        permitted: ...), spin 0.5 ms, gc frozen, collected between steps"."""
+        permitted: ...), spin 1 ms, gc frozen, collected between steps"."""
         pol = self.policy if self.policy == "SCHED_OTHER" else f"{self.policy} {self.priority}"
         why = "" if self.fifo == "used" else f" (SCHED_FIFO {self.fifo})"
         return (f"one pacing thread for {self.nodes} nodes, {pol}{why}, spin "
