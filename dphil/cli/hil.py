@@ -37,7 +37,7 @@ def _spin_ms(text: str) -> float:
     if not (math.isfinite(value) and 0 <= value <= 10):
         raise argparse.ArgumentTypeError(f"must be a number of milliseconds from 0 to 10, got "
                                          f"{text!r}")
-    return value
+    return value + 0.0  # -0 is 0
 
 
 def _positive_seconds(text: str) -> float:
@@ -92,10 +92,11 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="transmission policy of the controller (default self)")
     p.add_argument("--period", type=float, default=None, metavar="S",
                    help="period for periodic policies (default dt)")
-    p.add_argument("--spin-ms", type=_spin_ms, default=1.0, metavar="MS",
-                   help="realtime, one process: busy-wait this long before each step instead "
-                        "of sleeping (default 1; 0 to 10; a longer spin cuts the lateness of "
-                        "a late wake-up and costs that share of a core: 5 ms of 10 is half)")
+    p.add_argument("--spin-ms", type=_spin_ms, default=None, metavar="MS",
+                   help="--mode realtime in one process: busy-wait this long before each step "
+                        "instead of sleeping (default 1; 0 to 10 and at most half a step); a "
+                        "longer spin cuts the lateness of a late wake-up and costs that share "
+                        "of a core (5 ms of a 10-ms step is half)")
     p.add_argument("--timeout", type=_positive_seconds, default=30.0, metavar="S",
                    help="lockstep: how long a node waits for its next frame (default 30 s)")
     p.add_argument("--ready-timeout", type=_positive_seconds, default=None, metavar="S",
@@ -134,14 +135,32 @@ def _options(args: argparse.Namespace, sc: Any) -> tuple[Any, Any]:
         raise ConfigError("--processes needs a bus that crosses processes (--interface "
                           f"socketcan); {args.interface} works within one process")
     check_period(args.period, args.trigger, sc)
+    spin = _spin_option(args, sc.run.dt_s)
     if args.trigger == "periodic-matched" and args.period is None:
         raise ConfigError("periodic-matched needs --period (take it from `dphil compare`)")
     opts = HilOptions(interface=args.interface, channel=args.channel, bitrate=args.bitrate,
                       mode=args.mode, processes=args.processes, trigger=args.trigger,
                       period_s=args.period, stuffing=args.stuffing, timeout_s=args.timeout,
                       launch=args.launch, log_format=args.log_format,
-                      ready_timeout_s=args.ready_timeout, spin_s=args.spin_ms / 1e3)
+                      ready_timeout_s=args.ready_timeout)
+    if spin is not None:
+        opts = replace(opts, spin_s=spin)
     return sc, opts
+
+
+def _spin_option(args: argparse.Namespace, dt_s: float) -> float | None:
+    """HilOptions' spin_s from --spin-ms (None: the default); ConfigError where it does not
+    apply or leaves no sleep in a step."""
+    if args.spin_ms is None:
+        return None
+    if args.mode != "realtime" or args.processes:
+        raise ConfigError(f"--spin-ms {args.spin_ms:g}: only for --mode realtime in one "
+                          "process (the pacing loop that steps every node)")
+    if args.spin_ms > dt_s * 1e3 / 2:
+        raise ConfigError(f"--spin-ms {args.spin_ms:g}: at most half a step ({dt_s * 1e3 / 2:g} "
+                          f"ms of run.dt_s {dt_s:g} s): a loop that never sleeps is throttled "
+                          "by the kernel")
+    return float(args.spin_ms) / 1e3
 
 
 def run(args: argparse.Namespace) -> int:
@@ -178,7 +197,7 @@ def run(args: argparse.Namespace) -> int:
     except (DphilError, can.CanError, OSError) as exc:  # a node died, timed out, a bus failed
         print(f"dphil hil: {exc}", file=sys.stderr)
         return 1
-    except KeyboardInterrupt:  # --processes: the nodes are stopped, their results are gone
+    except KeyboardInterrupt:  # --processes, or before the first step: nothing to write
         print("dphil hil: interrupted; nodes stopped, nothing written", file=sys.stderr)
         return signals.exit_code()
     finally:

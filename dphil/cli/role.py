@@ -239,8 +239,6 @@ def _run_and_stop(role: str, args: argparse.Namespace, sc: Any, node: Any, port:
         if args.ready_line:
             print("READY", flush=True)
         _drive(role, args, sc, port, n, dt)
-        if role == "plant":
-            node.finish(n)
     except KeyboardInterrupt:
         rc = signals.exit_code()
     except (LockstepTimeout, RuntimeError) as exc:
@@ -255,6 +253,7 @@ def _run_and_stop(role: str, args: argparse.Namespace, sc: Any, node: Any, port:
             _zero_pitch(port, gate, args, n * dt, say)
         port.release_held()
         bus.shutdown()
+    node.finish(n)  # the trace rows a node still holds, also after a stop or an error
     if rc > 128:
         say("interrupted" + (f" ({signals.received} signals)" if signals.received > 1 else ""))
     _write_outputs(role, args, node, port, bus, info, gate, signals.received)

@@ -94,6 +94,9 @@ def header_section(s: dict[str, Any], description: str | None) -> str:
     ]
     if description:
         rows.insert(1, ["description", description])
+    if s.get("interrupted"):  # Ctrl-C or SIGTERM: the figures cover the steps done
+        rows.insert(1, ["interrupted", f"stopped by a signal after {s['duration_s']:.2f} s; "
+                                       "every figure here covers only the steps done"])
     for note in s.get("outside_paper_condition") or []:
         rows.append(["note", note])
     body = "".join(f"<tr><th>{html.escape(k)}</th><td>{html.escape(str(v))}</td></tr>"

@@ -57,8 +57,10 @@ def run_hil(sc: Scenario, opts: HilOptions, out: Path | None = None,
             progress: Any = None, seed: int | None = None) -> HilResult:
     """Run scenario ``sc`` over a bus; writes ``out/bus.log`` (or the ``opts.log_format``
     file) when ``out`` is given.  Ctrl-C
-    (KeyboardInterrupt) during the run ends it early: the result covers the steps done."""
+    (KeyboardInterrupt) during the run ends it early: the result covers the steps done (and
+    KeyboardInterrupt is raised again if no step was done)."""
     _refuse(opts)
+    _check_spin(opts.spin_s, sc.run.dt_s)
     if opts.processes:
         from dphil.run.processes import run_processes
 
@@ -75,7 +77,7 @@ def run_hil(sc: Scenario, opts: HilOptions, out: Path | None = None,
     t_start = [0.0]
     try:
         clock = None if opts.mode == "lockstep" else (lambda: time.monotonic() - t_start[0])
-        ports = _node_ports(sc, opts, channel, seed, clock)
+        _node_ports(sc, opts, channel, seed, clock, ports)
         t0 = time.perf_counter()
         scheduling, interrupted = _drive(ports, opts, n, dt, _MonitorPort(mon_bus, monitor),
                                          progress, t_start)
@@ -88,10 +90,23 @@ def run_hil(sc: Scenario, opts: HilOptions, out: Path | None = None,
     res = _run_result(sc, opts, ports, n, wall, seed)
     if interrupted:
         res = _steps_done(res)
+        if res.n_steps == 0:  # stopped before the first step was done: nothing to report
+            raise KeyboardInterrupt
     nodes = {p.node.name: _node_report(p, opts.mode) for p in ports}
     faults = {p.node.name: p.bus.report() for p in ports if isinstance(p.bus, FaultyBus)}
     return HilResult(res, monitor.meter.report().data, info, nodes, monitor.meter, faults,
                      scheduling, interrupted)
+
+
+def _check_spin(spin_s: float, dt_s: float) -> None:
+    """HilOptions.spin_s: from 0 to half a step (a SCHED_FIFO loop that never sleeps is
+    throttled by the kernel for 50 ms of every second)."""
+    import math
+
+    if not (isinstance(spin_s, (int, float)) and math.isfinite(spin_s)
+            and 0.0 <= spin_s <= dt_s / 2):
+        raise UsageError(f"HilOptions.spin_s {spin_s!r}: must be from 0 to half a step "
+                         f"({dt_s / 2:g} s of run.dt_s {dt_s:g} s)")
 
 
 def _refuse(opts: HilOptions) -> None:
@@ -110,10 +125,10 @@ def _refuse(opts: HilOptions) -> None:
 
 
 def _node_ports(sc: Scenario, opts: HilOptions, channel: str, seed: int | None,
-                clock: Any) -> list[BusPort]:
-    """Every role's node on its own bus (with the scenario's faults), started."""
+                clock: Any, ports: list[BusPort]) -> None:
+    """Every role's node on its own bus (with the scenario's faults), started, into ``ports``
+    as each is opened (so that the caller shuts down what was opened, whatever stops this)."""
     run_seed = sc.run.seed if seed is None else seed
-    ports: list[BusPort] = []
     for role in ROLES:
         codec = Codec.from_dbc()
         node = make_node(role, sc, opts.trigger, opts.period_s, seed)
@@ -126,7 +141,6 @@ def _node_ports(sc: Scenario, opts: HilOptions, channel: str, seed: int | None,
         ports.append(BusPort(node, bus, codec, accept))
     for p in ports:
         p.node.start(sc.run.n_steps)
-    return ports
 
 
 def _drive(ports: list[BusPort], opts: HilOptions, n: int, dt: float, monitor: BusPort,

@@ -136,7 +136,7 @@ def pacing(nodes: int, fifo: bool = True, spin_s: float = SPIN_S) -> Iterator[Pa
     so that a collection during the run only scans what the run allocates; :func:`run_paced`
     in this block runs those collections between steps (and records them here).
     """
-    info = Pacing(1, nodes, "SCHED_OTHER", 0, "not requested", spin_s * 1e3,
+    info = Pacing(1, nodes, "SCHED_OTHER", 0, "not requested", round(spin_s * 1e3, 6) + 0.0,
                   "frozen, collected between steps")
     restore: tuple[int, Any] | None = None
     if fifo:

@@ -1,16 +1,27 @@
 """SIGINT, SIGTERM, SIGHUP and SIGQUIT for a role process: the first one stops the run, every
 later one is counted and ignored, so that the stop sequence (zero pitch three times, bus shut
-down, report written) always completes, however many signals arrive and however fast."""
+down, report written) always completes, however many signals arrive and however fast.
+
+A KeyboardInterrupt raised where Python cannot pass it on (a weakref callback or ``__del__``
+that the garbage collector runs) would be printed as "Exception ignored" and lost, and with it
+every later signal; :class:`StopSignals` takes it from ``sys.unraisablehook`` and delivers the
+signal again, so that it stops the run at the next point that can raise."""
 
 from __future__ import annotations
 
+import os
 import signal
+import sys
 import threading
 from types import FrameType
 from typing import Any
 
 #: what stops a role: Ctrl-C, kill, a closed terminal or ssh session, Ctrl-\\
 STOP_SIGNALS: tuple[int, ...] = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP, signal.SIGQUIT)
+
+
+#: a swallowed stop signal is sent again after this long
+REDELIVER_S = 0.005
 
 
 class StopSignals:
@@ -20,8 +31,10 @@ class StopSignals:
     def __init__(self) -> None:
         self.received = 0
         self.first: int | None = None  # the signal that stopped the run
-        self._stopping = False
+        self._raised = False  # the KeyboardInterrupt of the first signal is on its way
+        self._stopping = False  # the stop sequence has begun
         self._old: dict[int, Any] = {}
+        self._old_hook: Any = None
 
     def install(self) -> bool:
         """Install the handlers (main thread only; returns False elsewhere)."""
@@ -29,14 +42,30 @@ class StopSignals:
             return False
         for sig in STOP_SIGNALS:
             self._old[sig] = signal.signal(sig, self._on_signal)
+        self._old_hook, sys.unraisablehook = sys.unraisablehook, self._on_unraisable
         return True
 
     def _on_signal(self, signum: int, frame: FrameType | None) -> None:
         self.received += 1
-        if not self._stopping:
+        if not (self._stopping or self._raised):
             self.first = signum
-            self._stopping = True
+            self._raised = True
             raise KeyboardInterrupt
+
+    def _on_unraisable(self, unraisable: Any) -> None:
+        """Our KeyboardInterrupt, swallowed: the signal once more (counted once)."""
+        if (unraisable.exc_type is KeyboardInterrupt and self._raised and not self._stopping
+                and self.first is not None):
+            self._raised = False
+            self.received -= 1
+            # sent a little later from another thread: sent from here, the handler would run
+            # (and raise) at once, inside this hook; if it lands in such a place again, this
+            # hook sends it again
+            again = threading.Timer(REDELIVER_S, os.kill, (os.getpid(), self.first))
+            again.daemon = True
+            again.start()
+            return
+        (self._old_hook or sys.__unraisablehook__)(unraisable)
 
     def stopping(self) -> None:
         """From now on signals are only counted."""
@@ -52,3 +81,5 @@ class StopSignals:
         for sig, old in self._old.items():
             signal.signal(sig, old)
         self._old = {}
+        if self._old_hook is not None:
+            sys.unraisablehook, self._old_hook = self._old_hook, None

@@ -1,4 +1,4 @@
-"""DBC files parsed once per process version of the file, each caller with its own copy."""
+"""DBC files parsed once per file content, each caller with its own copy."""
 
 from __future__ import annotations
 
@@ -28,9 +28,24 @@ def test_an_edited_file_is_parsed_again(tmp_path: Path) -> None:
     path.write_text(text)
     before = {m.name for m in dbcfile.load_dbc(path).messages}
     path.write_text(text.replace("BO_ ", "BO_ ", 1).replace("Cmd_p1", "Cmd_q1"))
-    os.utime(path, ns=(1, 1))  # a different modification time even within one clock tick
+    st = path.stat()  # the same size; time stamps put back as they were: only the bytes tell
+    os.utime(path, ns=(st.st_atime_ns, st.st_mtime_ns))
     after = {m.name for m in dbcfile.load_dbc(path).messages}
     assert "Cmd_p1" in before and "Cmd_q1" in after and "Cmd_p1" not in after
+
+
+def test_threads_share_the_cache_without_errors(tmp_path: Path) -> None:
+    from concurrent.futures import ThreadPoolExecutor
+
+    text = dbc_path().read_text()
+    paths = []
+    for i in range(3 * dbcfile.KEEP):  # more contents than are kept: evictions race
+        paths.append(tmp_path / f"{i}.dbc")
+        paths[-1].write_text(text + f"\nCM_ \"copy {i}\";\n")
+    with ThreadPoolExecutor(max_workers=8) as pool:
+        dbs = list(pool.map(dbcfile.load_dbc, paths * 2))
+    assert all(len(db.messages) == len(dbs[0].messages) for db in dbs)
+    assert len(dbcfile._parsed) <= dbcfile.KEEP
 
 
 def test_missing_and_bad_files_fail_as_before(tmp_path: Path) -> None:

@@ -196,6 +196,33 @@ def test_later_signals_never_interrupt_the_stop_sequence():
         sig.restore()
 
 
+def test_a_stop_signal_swallowed_by_a_finaliser_still_stops_the_run(capsys):
+    """Ctrl-C whose KeyboardInterrupt lands in a __del__ (as in a weakref callback the garbage
+    collector runs): Python would print "Exception ignored" and go on; it is delivered again."""
+    from dphil.run.signals import StopSignals
+
+    class Finalised:
+        def __del__(self) -> None:
+            os.kill(os.getpid(), signal.SIGINT)
+            for _ in range(100_000):  # the handler runs in here, where raising is ignored
+                pass
+
+    sig = StopSignals()
+    assert sig.install()
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            obj = Finalised()
+            del obj
+            time.sleep(1.0)  # the signal again: it raises here
+        assert sig.received == 1 and sig.first == signal.SIGINT
+        os.kill(os.getpid(), signal.SIGTERM)  # later signals are still only counted
+        time.sleep(0.05)
+        assert sig.received == 2
+    finally:
+        sig.restore()
+    assert "Exception ignored" not in capsys.readouterr().err
+
+
 @pytest.mark.parametrize("state,alive", [("STOPPED", False), ("PRE_OPERATIONAL", False),
                                          ("OPERATIONAL", True)])
 def test_alive_check_counts_only_operational_ecus(state, alive, monkeypatch, capsys):

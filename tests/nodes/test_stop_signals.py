@@ -28,7 +28,8 @@ def start_controller(tmp_path: Path) -> subprocess.Popen[str]:
     env = {**os.environ, "DPHIL_RECORD_FILE": str(tmp_path / "sent.txt")}
     argv = [sys.executable, "-c", LAUNCH, "hw0", "controller", "--interface", NAME, "--channel",
             "hw0", "--arm", "--no-alive-check", "--duration", "60", "--ready-line",
-            "--report-out", str(tmp_path / "report.json")]
+            "--report-out", str(tmp_path / "report.json"),
+            "--trace-out", str(tmp_path / "trace.npz")]
     proc = subprocess.Popen(argv, cwd=ROOT, env=env, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)
     assert proc.stdout is not None
@@ -86,3 +87,8 @@ def test_signals_always_leave_pitch_at_zero(first, second, delay_s, rc, tmp_path
     if second is not None and second != first:
         assert report["signals"] == 2  # different signals are never merged
     assert report["safety"]["armed"] is True
+    import numpy as np  # the trace holds every step that was run, also the last ones
+
+    with np.load(tmp_path / "trace.npz") as tr:
+        rows = int(np.isfinite(tr["lambda_hat"]).all(axis=1).sum())
+        assert tr["tx_step"].size and rows >= int(tr["tx_step"].max()) + 1, rows

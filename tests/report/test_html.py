@@ -103,3 +103,20 @@ def test_table2_numbers_have_one_precision_and_names_a_reader_knows():
     assert [sig4(x) for x in (1.4060, 36.7429, 1435.8208, 8.622e5, None)] == [
         "1.406", "36.74", "1,436", "862,200", "-"]
     assert ITEM_LABELS["tau_r_Nm"] == "tau_r (yaw), N m"
+
+
+def test_an_interrupted_run_says_so_at_the_top(run_dir, tmp_path):
+    import json
+    import shutil
+
+    from dphil.report.html import header_section
+
+    s = json.loads((run_dir / "summary.json").read_text())
+    assert "interrupted" not in header_section(s, None)
+    s["interrupted"] = True
+    row = header_section(s, None)
+    assert "<th>interrupted</th>" in row and f"after {s['duration_s']:.2f} s" in row
+    cut = tmp_path / "cut"
+    shutil.copytree(run_dir, cut)
+    (cut / "summary.json").write_text(json.dumps(s))
+    assert "covers only the steps done" in write_report(cut).read_text()

@@ -126,3 +126,29 @@ def test_cli_spin_ms_out_of_range_is_one_line(capsys):
         assert stop.value.code == 2
         err = capsys.readouterr().err
         assert "--spin-ms" in err and "0 to 10" in err and "Traceback" not in err, err
+
+
+@pytest.mark.parametrize("mode", ["lockstep", "realtime"])
+def test_ctrl_c_before_the_first_step_is_done_reports_nothing(tmp_path, mode):
+    sc = load_scenario("paper", ["run.duration_s=1.0"])
+
+    def stop_at_once(k: int, *_: object) -> None:
+        raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):  # no step done: no result to summarise
+        run_hil(sc, HilOptions(mode=mode), tmp_path, progress=stop_at_once)
+
+
+def test_spin_that_leaves_no_sleep_or_does_not_apply_is_refused(capsys):
+    from dphil.cli.main import main
+    from dphil.errors import UsageError
+
+    for argv, says in ((["--mode", "realtime", "--spin-ms", "6"], "at most half a step"),
+                       (["--spin-ms", "1"], "only for --mode realtime")):
+        assert main(["hil", *argv, "--duration", "1", "--no-plots", "-q"]) == 2
+        err = capsys.readouterr().err
+        assert says in err and "--spin-ms" in err and "Traceback" not in err, err
+    sc = load_scenario("paper", ["run.duration_s=1.0"])
+    for bad in (float("nan"), -0.001, 0.006):
+        with pytest.raises(UsageError, match=r"HilOptions\.spin_s"):
+            run_hil(sc, HilOptions(mode="realtime", spin_s=bad))

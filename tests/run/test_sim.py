@@ -44,6 +44,12 @@ def test_short_run_approaches_the_set_point(paper):
     s = res.summary()
     assert s["bounded"]["finite"]
     assert {c["name"] for c in s["channels"]} == {"p1", "p2", "p3", "p4", "p5", "p6", "beta6"}
+    # the self-triggering budget in the default run (the 300-s figures against the periodic
+    # run are slow, below): a few dozen sends per channel, no Zeno behaviour, and under a
+    # fiftieth of the 6000 per channel that sending every step would take
+    for c in s["channels"]:
+        assert 10 <= c["tc"] <= 100 and c["tti_min_s"] >= 0.5, c
+    assert 50 * s["total_transmissions"] <= 7 * res.n_steps
 
 
 def test_same_seed_same_summary_different_seed_differs(paper):
