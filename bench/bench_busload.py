@@ -13,7 +13,9 @@ Four figures, each with its anchor measured in the same run:
 3. distinct IDs: time per frame for two logs alike but for the IDs (the same number of frames,
    all 29-bit IDs with 8 data bytes, so every line has the same length and the same bytes to
    parse and count): 16 and 20,000 distinct IDs; the analysis and the report (one row per ID
-   and per channel) also on their own;
+   and per channel) also on their own, and the JSON text of each report (``--json``) against
+   ``json.dumps``; ``--clock cpu`` times these by the process's CPU time instead of the wall
+   clock (steadier on a machine shared with other work);
 4. CAN FD: ``--fd-frames`` FD frames of mixed lengths (every valid length 0..64, 11- and 29-bit
    IDs, BRS and ESI at random): the exact bit count alone, one frame at a time against the
    bit-by-bit reference it replaced (``framebits._fd_dynamic_stuff_reference``) and vectorised
@@ -22,12 +24,13 @@ Four figures, each with its anchor measured in the same run:
 
     python bench/bench_busload.py [--frames N] [--memory-frames N] [--fd-frames N]
                                   [--repeat N] [--stuffing exact|worst|none] [--skip-memory]
-                                  [--only speed,memory,ids,fd]
+                                  [--only speed,memory,ids,fd] [--clock wall|cpu]
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import statistics
 import subprocess
 import sys
@@ -46,6 +49,7 @@ import numpy as np
 from dphil.busload import vectorised
 from dphil.busload.linecols import Layout, layout
 from dphil.busload.meter import BusLoadMeter, analyse_log
+from dphil.busload.report import to_json
 from dphil.busload.vbits import fd_bits
 from dphil.canbus import framebits
 from dphil.canbus.framebits import FD_LENGTHS, frame_bits
@@ -136,6 +140,7 @@ def speed(log: Path, frames: int, repeat: int, stuffing: str) -> None:
 _MEMORY = """
 import sys
 from dphil.busload.meter import BusLoadMeter, analyse_log
+from dphil.busload.report import to_json
 
 def hwm():  # peak resident set of this process image, kB (ru_maxrss survives exec on Linux)
     with open("/proc/self/status") as fh:
@@ -166,9 +171,11 @@ def memory(tmp: Path, frames: int) -> None:
           f"analysed in {t_run:.1f} s")
 
 
-def distinct_ids(tmp: Path, frames: int, repeat: int) -> None:
+def distinct_ids(tmp: Path, frames: int, repeat: int,
+                 clock: Callable[[], float] = time.perf_counter) -> None:
     """Time per frame with 16 and with 20,000 distinct 29-bit IDs, median of ``repeat``; the
-    analysis and the report (one row per ID and per channel) also on their own."""
+    analysis and the report (one row per ID and per channel) also on their own; then the JSON
+    text of each report (``to_json``, against ``json.dumps`` in this run)."""
     logs = {}
     for ids in (16, 20_000):
         logs[ids] = tmp / f"ids{ids}.log"
@@ -176,14 +183,16 @@ def distinct_ids(tmp: Path, frames: int, repeat: int) -> None:
     sizes = {ids: log.stat().st_size for ids, log in logs.items()}
     assert sizes[16] == sizes[20_000], sizes  # like with like: same lines, only the IDs differ
     runs: dict[int, list[tuple[float, float]]] = {16: [], 20_000: []}
+    reports = {}
     for _ in range(repeat):  # alternating, as the speed figures
         for ids, log in logs.items():
-            t0 = time.perf_counter()
+            t0 = clock()
             meter = analyse_log(log)
-            t1 = time.perf_counter()
+            t1 = clock()
             report = meter.report()
-            runs[ids].append((t1 - t0, time.perf_counter() - t1))
+            runs[ids].append((t1 - t0, clock() - t1))
             assert report.data["total"]["frames"] == frames and len(report.data["ids"]) == ids
+            reports[ids] = report.data
             del meter, report
     per_frame, analysis = {}, {}
     for ids, log in logs.items():
@@ -198,6 +207,14 @@ def distinct_ids(tmp: Path, frames: int, repeat: int) -> None:
               f"{analysis[ids]:.3f} s, report {report_s:.3f} s)")
     print(f"per frame, 20,000 IDs / 16 IDs: {per_frame[20_000] / per_frame[16]:.2f} "
           f"(analysis alone {analysis[20_000] / analysis[16]:.2f})")
+    texts = {ids: _alternate(max(1, min(repeat, 3)), now=partial(to_json, data),
+                             std=partial(json.dumps, data, indent=2, allow_nan=False))
+             for ids, data in reports.items()}
+    assert all(to_json(data) == json.dumps(data, indent=2, allow_nan=False)
+               for data in reports.values())
+    print("JSON text of the report (--json), to_json / json.dumps: "
+          + ", ".join(f"{ids:,} IDs {t['now']:.3f} s / {t['std']:.3f} s"
+                      for ids, t in texts.items()))
 
 
 # --- CAN FD -----------------------------------------------------------------------------------
@@ -340,6 +357,9 @@ def main() -> int:
     parser.add_argument("--skip-memory", action="store_true")
     parser.add_argument("--only", default="speed,memory,ids,fd",
                         help="comma-separated subset of speed, memory, ids, fd")
+    parser.add_argument("--clock", default="wall", choices=["wall", "cpu"],
+                        help="ids: wall-clock time, or this process's CPU time (steadier on a "
+                        "machine shared with other work)")
     args = parser.parse_args()
     only = set(args.only.split(","))
     if args.skip_memory:
@@ -356,7 +376,8 @@ def main() -> int:
         if "memory" in only:
             memory(tmp, args.memory_frames)
         if "ids" in only:
-            distinct_ids(tmp, args.frames, args.repeat)
+            clock = time.perf_counter if args.clock == "wall" else time.process_time
+            distinct_ids(tmp, args.frames, args.repeat, clock)
         if "fd" in only:
             fd(tmp, args.fd_frames, args.repeat)
     return 0

@@ -2,8 +2,10 @@
 
 Why: a report per CAN ID must not cost a pass over all frames per ID (quadratic in distinct
 IDs), nor keep every frame.  A block (frames in time order, the tail of the previous block
-before it) is sorted by group once; then every group's inter-arrival times and sliding windows
-come out of a few array operations over the whole block:
+before it) is sorted by group once (:func:`sort_groups`); then every group's inter-arrival
+times and sliding windows come out of a few array operations over the whole block, and go into
+the running figures of the groups present, or of all groups at once with whole-array operations
+when most are present (20,000 IDs of which a block holds nearly all: :mod:`~dphil.busload.runs`):
 
 * inter-arrival times: consecutive frames of a group, the first one against the group's last
   timestamp of earlier blocks; count, sum, min, max and the sum of squared deviations are
@@ -48,6 +50,7 @@ class GroupStats:
 
     def __init__(self, nwin: int) -> None:
         self.nwin = nwin
+        self.size = 0  # groups so far (the arrays have room for more)
         self.last_ts = np.zeros(0)
         self.gap_n = np.zeros(0, dtype=np.int64)
         self.gap_sum = np.zeros(0)
@@ -57,11 +60,13 @@ class GroupStats:
         self.peak = np.zeros((0, nwin))  # busiest window per group, in busy bit times
 
     def grow(self, size: int) -> None:
-        """Make room for groups up to ``size`` - 1 (capacity doubles: amortised O(1))."""
+        """Make room for groups up to ``size`` - 1 (capacity doubles, or grows to a quarter
+        more than asked for: amortised O(1))."""
+        self.size = max(self.size, size)
         have = len(self.last_ts)
         if size <= have:
             return
-        add = max(size, 2 * have, 16) - have
+        add = max(size + size // 4, 2 * have, 16) - have
         self.last_ts = np.concatenate([self.last_ts, np.full(add, np.nan)])
         self.gap_n = np.concatenate([self.gap_n, np.zeros(add, dtype=np.int64)])
         self.gap_sum = np.concatenate([self.gap_sum, np.zeros(add)])
@@ -86,22 +91,20 @@ class GroupStats:
         """Account a block; ``groups`` is each frame's group (of the frames at ``positions``
         of the block, or all of them).  With ``gaps_out``, the new inter-arrival times and
         their groups are appended to it (for the report's histogram samples)."""
-        sub = np.argsort(_narrow(groups), kind="stable")
-        order = sub if positions is None else positions[sub]
-        if len(order) == 0:
+        if len(groups) == 0:
             return
-        g = groups[sub]
-        runs = Runs(g)
-        present = g[runs.starts]
-        self._gaps(block, order, g, runs, present, gaps_out)
-        self._peaks(block, order, g, runs, present)
+        g, sub = sort_groups(groups)
+        order = sub if positions is None else positions[sub]
+        runs = Runs(g, self.size if g[-1] < self.size else None)  # one result per group
+        self._gaps(block, order, g, runs, gaps_out)
+        self._peaks(block, order, g, runs)
 
     def _gaps(self, block: Block, order: np.ndarray, g: np.ndarray, runs: Runs,
-              present: np.ndarray, gaps_out: list[np.ndarray] | None) -> None:
+              gaps_out: list[np.ndarray] | None) -> None:
         t = block.ts[order]
-        starts = runs.starts
+        starts, present = runs.starts, runs.groups
         d = np.empty(len(t))
-        d[1:] = t[1:] - t[:-1]
+        np.subtract(t[1:], t[:-1], out=d[1:])
         d[starts] = t[starts] - self.last_ts[present]  # NaN where the group had no frame yet
         valid = (order >= block.fresh) & ~np.isnan(d)
         self.last_ts[present] = t[runs.lasts]
@@ -109,56 +112,73 @@ class GroupStats:
         if len(bad) == len(d):
             return
         count = runs.count_except(bad)
-        total = runs.sum(_filled(d, bad, 0.0))
-        lo = runs.min(_filled(d, bad, np.inf))
-        hi = runs.max(_filled(d, bad, -np.inf))
-        some = count > 0
-        mean_b = np.divide(total, count, out=np.zeros(len(count)), where=some)
-        dev = d - runs.expand(mean_b)
+        x = d.copy()  # d without the bad ones: the identity of each reduction in their place
+        x[bad] = np.inf
+        runs.lower(self.gap_min, x)
+        x[bad] = -np.inf
+        runs.raise_(self.gap_max, x)
+        x[bad] = 0.0
+        total = runs.sum(x)
+        mean_b = np.divide(total, count, out=np.zeros(len(count)), where=count > 0)
+        dev = runs.expand(mean_b)
+        np.subtract(d, dev, out=dev)
         dev[bad] = 0.0
-        m2_b = runs.sum(dev * dev)
-        if not some.all():
-            present, count, total, lo, hi = (a[some] for a in (present, count, total, lo, hi))
-            mean_b, m2_b = mean_b[some], m2_b[some]
-        n_a = self.gap_n[present]
-        n = n_a + count
-        mean_a = np.divide(self.gap_sum[present], n_a, out=np.zeros(len(present)), where=n_a > 0)
-        delta = mean_b - mean_a
-        self.gap_m2[present] += m2_b + delta * delta * (n_a * count / n)
-        self.gap_n[present] = n
-        self.gap_sum[present] += total
-        self.gap_min[present] = np.minimum(self.gap_min[present], lo)
-        self.gap_max[present] = np.maximum(self.gap_max[present], hi)
+        m2_b = runs.sum(np.multiply(dev, dev, out=dev))
+        self._merge(slice(0, runs.size) if runs.dense else present, count, total, mean_b, m2_b)
         if gaps_out is not None:
             gaps_out.append(d[valid])
             gaps_out.append(g[valid])
 
-    def _peaks(self, block: Block, order: np.ndarray, g: np.ndarray, runs: Runs,
-               present: np.ndarray) -> None:
-        stride = block.n + 1
-        ranks = g.astype(np.int64) * stride + order  # sorted: by group, then by time
-        cum = np.concatenate(([0], np.cumsum(block.u[order])))
+    def _merge(self, sel: slice | np.ndarray, count: np.ndarray, total: np.ndarray,
+               mean_b: np.ndarray, m2_b: np.ndarray) -> None:
+        """Chan et al.'s update of groups ``sel`` (all of them, or those present) with a block's
+        figures; a group without an inter-arrival time in it (count 0) is left as it was (every
+        term added is 0 for it)."""
+        n_a = self.gap_n[sel]
+        n = n_a + count
+        mean_a = np.divide(self.gap_sum[sel], n_a, out=np.zeros(len(n_a)), where=n_a > 0)
+        delta = np.subtract(mean_b, mean_a, out=mean_a)
+        weight = np.divide(n_a * count, n, out=np.zeros(len(n)), where=n > 0)
+        np.multiply(delta, delta, out=delta)
+        np.multiply(delta, weight, out=delta)
+        self.gap_m2[sel] += np.add(m2_b, delta, out=m2_b)
+        self.gap_n[sel] = n
+        self.gap_sum[sel] += total
+
+    def _peaks(self, block: Block, order: np.ndarray, g: np.ndarray, runs: Runs) -> None:
+        bits = block.n.bit_length()  # ranks 0 .. n fit below 1 << bits
+        high = g.astype(np.int64, copy=False) << bits
+        ranks = high | order  # sorted: by group, then by time
+        cum = np.empty(len(order) + 1)  # float64: exact for bit counts (below 2**53)
+        cum[0] = 0.0
+        np.cumsum(block.u[order], out=cum[1:])
         for wi, (ends, cut) in enumerate(zip(block.ends, block.cuts, strict=True)):
-            end = np.searchsorted(ranks, g.astype(np.int64) * stride + ends[order])
-            window = cum[end] - cum[:-1]
+            end = np.searchsorted(ranks, np.bitwise_or(high, ends[order]))
+            window = cum[end]
+            window -= cum[:-1]
             if cut < block.n:  # windows that end beyond the block count 0 (done again later)
-                window[order >= cut] = 0
-            best = runs.max(window)
-            self.peak[present, wi] = np.maximum(self.peak[present, wi], best)
+                window[order >= cut] = 0.0
+            runs.raise_(self.peak[:, wi], window)
 
 
-def _filled(x: np.ndarray, at: np.ndarray, value: float) -> np.ndarray:
-    """A copy of ``x`` with ``value`` at the positions ``at`` (``np.where`` for a few)."""
-    out = x.copy()
-    out[at] = value
-    return out
-
-
-def _narrow(groups: np.ndarray) -> np.ndarray:
-    """Group numbers as uint16 where they fit: numpy sorts those stably by radix, in one pass."""
-    if len(groups) and groups.max(initial=0) < 1 << 16:
-        return groups.astype(np.uint16, copy=False)
-    return groups
+def sort_groups(groups: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(``groups`` sorted, the stable order that sorts them; intp).  Where group numbers and
+    positions fit in 32 bits together, by one sort of ``group << bits | position`` (about half
+    the time of numpy's stable argsort of 16-bit keys, and no slower for 20,000 groups than
+    for 16); else by that argsort (16-bit keys where they fit: a radix sort)."""
+    n = len(groups)
+    bits = max(n - 1, 1).bit_length()
+    lo, hi = int(groups.min(initial=0)), int(groups.max(initial=0))
+    if lo < 0 or (hi + 1) << bits > 1 << 32:
+        narrow = groups.astype(np.uint16) if lo >= 0 and hi < 1 << 16 else groups
+        sub = np.argsort(narrow, kind="stable")
+        return groups[sub].astype(np.intp, copy=False), sub
+    keys = groups.astype(np.uint32)
+    keys <<= np.uint32(bits)
+    keys |= np.arange(n, dtype=np.uint32)
+    keys.sort()
+    low = np.uint32((1 << bits) - 1)
+    return (keys >> np.uint32(bits)).astype(np.intp), (keys & low).astype(np.intp)
 
 
 def flat_peak(block: Block, positions: np.ndarray | None, best: np.ndarray,

@@ -24,7 +24,8 @@ _STD_IDS = 0x800
 _FEW = 16  # fewer new keys than this are named one by one
 
 #: called with (channel, simulation only, the channel's first key or None) of each new key
-OnNewKeys = Callable[[list[int], list[bool], list[int | None]], None]
+#: (the first two as lists or numpy arrays)
+OnNewKeys = Callable[[list[int] | np.ndarray, list[bool] | np.ndarray, list[int | None]], None]
 
 
 class KeyRegistry:
@@ -114,8 +115,9 @@ class KeyRegistry:
             self._indexed = len(self.values)
         return idx
 
-    def register(self, keys: list[int]) -> int:
-        """Register new key values (in this order); returns the index of the first.
+    def register(self, keys: list[int], array: np.ndarray | None = None) -> int:
+        """Register new key values (in this order; ``array``: the same as an int64 array, if
+        the caller has it); returns the index of the first.
 
         Each key's channel is its DBC channel, or its raw name; a channel is numbered when its
         first key comes.
@@ -124,7 +126,9 @@ class KeyRegistry:
         if len(keys) < _FEW:
             hexes = [raw_name(key & 0x7FFFFFFF, bool(key >> 31)) for key in keys]
         else:
-            hexes = raw_names(np.array(keys, dtype=np.int64))
+            array = np.array(keys, dtype=np.int64) if array is None else array
+            hexes = raw_names(array)
+        sims: list[bool] | np.ndarray
         if self.names.infos:
             get = self.names.infos.get
             found = [get((key & 0x7FFFFFFF, bool(key >> 31))) for key in keys]
@@ -132,25 +136,25 @@ class KeyRegistry:
             chans = [h if f is None else f.channel for h, f in zip(hexes, found, strict=True)]
             sims = [False if f is None else f.sim_only for f in found]
         else:
-            names, chans, sims = hexes, hexes, [False] * len(keys)
+            names, chans, sims = hexes, hexes, np.zeros(len(keys), dtype=bool)
         self.values += keys
         self.id_hex += hexes
         self.name += names
-        self.sim += sims
+        self.sim += sims if isinstance(sims, list) else [False] * len(keys)
         numbers, firsts = self._channels(chans, first)
         self.channel += chans
-        if len(keys) < _FEW:
+        if array is None:
             for key, idx in zip(keys, range(first, first + len(keys)), strict=True):
                 if key < _STD_IDS:
                     self._std[key] = idx
         else:
-            values = np.array(keys, dtype=np.int64)
-            std = values < _STD_IDS
-            self._std[values[std]] = np.arange(first, first + len(keys))[std]
+            std = array < _STD_IDS
+            self._std[array[std]] = np.arange(first, first + len(keys))[std]
         self.on_new(numbers, sims, firsts)
         return first
 
-    def _channels(self, chans: list[str], first: int) -> tuple[list[int], list[int | None]]:
+    def _channels(self, chans: list[str], first: int) -> tuple[list[int] | np.ndarray,
+                                                             list[int | None]]:
         """The channels of new keys ``first``, ``first`` + 1, ... with channel names ``chans``:
         (channel of each, the channel's first key before it or None)."""
         # without a DBC every channel name is a raw name, and the keys are new: all distinct
@@ -158,7 +162,7 @@ class KeyRegistry:
         if not self.names.infos or (len(set(chans)) == len(chans)
                                     and self.channel_numbers.keys().isdisjoint(chans)):
             self.channel_first += range(first, first + len(chans))  # one new channel each
-            return list(range(c0, c0 + len(chans))), [None] * len(chans)
+            return np.arange(c0, c0 + len(chans)), [None] * len(chans)
         numbers: list[int] = []
         firsts: list[int | None] = []
         known = self.channel_numbers
@@ -201,7 +205,8 @@ class KeyRegistry:
         first = np.full(len(uniq), len(values))  # the first position of each
         np.minimum.at(first, inverse, np.arange(len(values)))
         order = np.argsort(first)
-        base = self.register(uniq[order].tolist())
+        ordered = uniq[order]
+        base = self.register(ordered.tolist(), ordered)
         rank = np.empty(len(uniq), dtype=np.int64)
         rank[order] = np.arange(base, base + len(uniq))
         return rank[inverse]

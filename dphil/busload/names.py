@@ -72,19 +72,28 @@ _HEX_DIGITS = np.frombuffer(b"0123456789ABCDEF", dtype=np.uint8)
 
 
 def raw_names(keys: np.ndarray) -> list[str]:
-    """:func:`raw_name` of many key values ``arbitration_id | extended << 31`` at once (the
-    characters written with numpy, one string cut into pieces: 20,000 IDs in about 2 ms)."""
+    """:func:`raw_name` of many key values ``arbitration_id | extended << 31`` at once: the
+    characters written with numpy into one string, a space after each name, then split (20,000
+    IDs in a few milliseconds, most of it making the strings)."""
     keys = np.asarray(keys, dtype=np.int64)
     ext = (keys >> 31).astype(bool)
     arb = keys & 0x7FFFFFFF
+    if not len(keys):
+        return []
+    if ext.all() or not ext.any():  # one width: a row of characters per name
+        digits = 8 if ext[0] else 3
+        rows = np.empty((len(keys), digits + 3), dtype=np.uint8)
+        rows[:, 0], rows[:, 1], rows[:, -1] = ord("0"), ord("x"), ord(" ")
+        shifts = 4 * np.arange(digits - 1, -1, -1)
+        rows[:, 2:-1] = _HEX_DIGITS[(arb[:, None] >> shifts) & 0xF]
+        return rows.tobytes().decode("ascii").split(" ")[:-1]
     width = np.where(ext, 8, 3)
-    ends = np.cumsum(width + 2)
+    ends = np.cumsum(width + 3) - 1  # each name and the space after it
     starts = ends - width - 2
-    buf = np.empty(int(ends[-1]) if len(ends) else 0, dtype=np.uint8)
+    buf = np.full(int(ends[-1]), ord(" "), dtype=np.uint8)
     buf[starts] = ord("0")
     buf[starts + 1] = ord("x")
     for digit in range(8):  # digit 0 is the last one; 11-bit IDs have three
         has = digit < width
         buf[(ends - 1 - digit)[has]] = _HEX_DIGITS[(arb[has] >> (4 * digit)) & 0xF]
-    text = buf.tobytes().decode("ascii")
-    return [text[a:b] for a, b in zip(starts.tolist(), ends.tolist(), strict=True)]
+    return buf.tobytes().decode("ascii").split(" ")

@@ -10,13 +10,13 @@ from __future__ import annotations
 import base64
 import html
 import io
-import json
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from dphil.busload import jsonout
 from dphil.busload.results import BusLoadReport, ComparisonRow
 
 #: bars in the load-per-channel chart (the busiest; the others as one bar)
@@ -83,8 +83,9 @@ def format_table(data: Mapping[str, Any]) -> str:
 
 
 def to_json(data: Mapping[str, Any]) -> str:
-    """The report as JSON text."""
-    return json.dumps(data, indent=2, allow_nan=False)
+    """The report as JSON text: ``json.dumps(data, indent=2, allow_nan=False)``, written a
+    column at a time (:mod:`dphil.busload.jsonout`)."""
+    return jsonout.dumps(data)
 
 
 def _comparison_row(

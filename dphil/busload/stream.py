@@ -128,7 +128,7 @@ class StreamState:
 
     # --- keys and channels ------------------------------------------------------------------
 
-    def add_keys(self, channels: list[int], sims: list[bool],
+    def add_keys(self, channels: list[int] | np.ndarray, sims: list[bool] | np.ndarray,
                  firsts: list[int | None]) -> None:
         """New CAN IDs: their channels, simulation-only flags and, for an ID joining a channel
         that has IDs already, the channel's first ID (else None)."""
@@ -141,10 +141,12 @@ class StreamState:
             self.key_saving = np.concatenate([self.key_saving, np.zeros(add)])
             self.key_sim = np.concatenate([self.key_sim, np.zeros(add, dtype=bool)])
             self.key_chan = np.concatenate([self.key_chan, np.zeros(add, dtype=np.int64)])
-        self.key_sim[k0 : self.n_keys] = sims
-        self.key_chan[k0 : self.n_keys] = channels
-        self.any_sim = self.any_sim or any(sims)
-        size = max(channels) + 1
+        sim = np.asarray(sims, dtype=bool)
+        chan = np.asarray(channels, dtype=np.int64)
+        self.key_sim[k0 : self.n_keys] = sim
+        self.key_chan[k0 : self.n_keys] = chan
+        self.any_sim = self.any_sim or bool(sim.any())
+        size = int(chan.max()) + 1
         self.keys.grow(self.n_keys)
         self.chans.grow(size)
         self.samples.grow(size)
@@ -153,7 +155,7 @@ class StreamState:
             self.chan_multi = np.concatenate([self.chan_multi, np.zeros(add, dtype=bool)])
         if firsts.count(None) == len(firsts):  # every new ID starts a channel of its own
             return
-        for channel, first in zip(channels, firsts, strict=True):
+        for channel, first in zip(chan.tolist(), firsts, strict=True):
             if first is not None and not self.chan_multi[channel]:
                 self.chan_multi[channel] = True  # until now the channel's figures were its ID's
                 self.chans.copy_row(self.keys, first, channel)

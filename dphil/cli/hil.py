@@ -52,6 +52,18 @@ def _positive_seconds(text: str) -> float:
     return value
 
 
+def _add_timing_args(p: argparse.ArgumentParser) -> None:
+    """--mode and --spin-ms: how the run keeps time."""
+    p.add_argument("--mode", default="lockstep", choices=["lockstep", "realtime"],
+                   help="lockstep: plant is time master, deterministic, as fast as possible; "
+                        "realtime: every node on the wall clock")
+    p.add_argument("--spin-ms", type=_spin_ms, default=None, metavar="MS",
+                   help="--mode realtime in one process: busy-wait this long before each step "
+                        "instead of sleeping (default 1; 0 to 10 and at most half a step); a "
+                        "longer spin cuts the lateness of a late wake-up and costs that share "
+                        "of a core (5 ms of a 10-ms step is half)")
+
+
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``hil`` subcommand."""
     p = sub.add_parser(
@@ -79,9 +91,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="nominal bitrate for bus-load figures, bit/s (default 250000)")
     p.add_argument("--stuffing", default="exact", choices=["exact", "worst", "none"],
                    help="bit-stuffing model of the bus-load figures (default exact)")
-    p.add_argument("--mode", default="lockstep", choices=["lockstep", "realtime"],
-                   help="lockstep: plant is time master, deterministic, as fast as possible; "
-                        "realtime: every node on the wall clock")
+    _add_timing_args(p)
     p.add_argument("--processes", action="store_true",
                    help="run each node as its own OS process (needs socketcan)")
     p.add_argument("--launch", default="fork", choices=["fork", "exec"],
@@ -92,11 +102,6 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="transmission policy of the controller (default self)")
     p.add_argument("--period", type=float, default=None, metavar="S",
                    help="period for periodic policies (default dt)")
-    p.add_argument("--spin-ms", type=_spin_ms, default=None, metavar="MS",
-                   help="--mode realtime in one process: busy-wait this long before each step "
-                        "instead of sleeping (default 1; 0 to 10 and at most half a step); a "
-                        "longer spin cuts the lateness of a late wake-up and costs that share "
-                        "of a core (5 ms of a 10-ms step is half)")
     p.add_argument("--timeout", type=_positive_seconds, default=30.0, metavar="S",
                    help="lockstep: how long a node waits for its next frame (default 30 s)")
     p.add_argument("--ready-timeout", type=_positive_seconds, default=None, metavar="S",

@@ -66,7 +66,9 @@ def test_raw_names_equal_raw_name() -> None:
     rng = np.random.default_rng(5)
     keys = np.concatenate([rng.integers(0, 0x800, 300),
                            rng.integers(0, 1 << 29, 300) | (1 << 31), [0, 0x7FF, 1 << 31]])
-    assert raw_names(keys) == [raw_name(int(k) & 0x7FFFFFFF, bool(int(k) >> 31)) for k in keys]
+    for some in (keys, keys[:300], keys[300:603], keys[-1:]):  # mixed, 11-bit, 29-bit only
+        want = [raw_name(int(k) & 0x7FFFFFFF, bool(int(k) >> 31)) for k in some]
+        assert raw_names(some) == want
     assert raw_names(np.zeros(0, dtype=np.int64)) == []
 
 
@@ -122,3 +124,18 @@ def test_report_rows_follow_the_rules() -> None:
     for c in data["channels"]:
         assert c["frames"] == sum(rows[(r["extended"], r["arbitration_id"])]["frames"]
                                   for r in data["ids"] if r["channel"] == c["channel"])
+
+
+def test_tables_of_many_keys_find_every_key() -> None:
+    """Keys added in batches, past 16-bit indices (the table is built again with 32-bit ones):
+    every key found, unknown ones not."""
+    rng = np.random.default_rng(7)
+    keys = rng.choice(1 << 29, 70_000, replace=False) | (1 << 31)
+    table = KeyTable()
+    for n in (10, 5_000, 32_767, 32_768, 65_534, 65_535, 70_000):
+        table.sync(keys[:n])
+        probe = np.concatenate([keys[:n], keys[n:][:100], [0x7FF, 1 << 31]])
+        index, miss = table.find(probe)
+        assert np.array_equal(index[:n], np.arange(n))
+        assert miss.tolist() == list(range(n, len(probe)))
+    assert table._table.dtype == np.uint32
