@@ -161,11 +161,15 @@ def _spin_option(args: argparse.Namespace, dt_s: float) -> float | None:
     if args.mode != "realtime" or args.processes:
         raise ConfigError(f"--spin-ms {args.spin_ms:g}: only for --mode realtime in one "
                           "process (the pacing loop that steps every node)")
-    if args.spin_ms > dt_s * 1e3 / 2:
-        raise ConfigError(f"--spin-ms {args.spin_ms:g}: at most half a step ({dt_s * 1e3 / 2:g} "
-                          f"ms of run.dt_s {dt_s:g} s): a loop that never sleeps is throttled "
-                          "by the kernel")
-    return float(args.spin_ms) / 1e3
+    from dphil.errors import UsageError
+    from dphil.run.hil import check_spin
+
+    spin_s = float(args.spin_ms) / 1e3
+    try:  # the very comparison run_hil makes
+        check_spin(spin_s, dt_s, "--spin-ms")
+    except UsageError as exc:
+        raise ConfigError(str(exc)) from None
+    return spin_s
 
 
 def run(args: argparse.Namespace) -> int:
@@ -195,19 +199,20 @@ def run(args: argparse.Namespace) -> int:
     signals = StopSignals()  # SIGTERM stops the run like Ctrl-C; later signals are counted
     signals.install()
     try:
-        res = run_hil(sc, opts, out, update)
-    except (SafetyError, UsageError) as exc:
-        print(f"dphil hil: {exc}", file=sys.stderr)
-        return 2
-    except (DphilError, can.CanError, OSError) as exc:  # a node died, timed out, a bus failed
-        print(f"dphil hil: {exc}", file=sys.stderr)
-        return 1
-    except KeyboardInterrupt:  # --processes, or before the first step: nothing to write
-        print("dphil hil: interrupted; nodes stopped, nothing written", file=sys.stderr)
-        return signals.exit_code()
-    finally:
-        close()
-    try:
+        try:
+            res = run_hil(sc, opts, out, update)
+        except (SafetyError, UsageError) as exc:
+            print(f"dphil hil: {exc}", file=sys.stderr)
+            return 2
+        except (DphilError, can.CanError, OSError) as exc:  # a node died, timed out, a bus
+            print(f"dphil hil: {exc}", file=sys.stderr)
+            return 1
+        except KeyboardInterrupt:  # --processes, or before the first step: nothing to write
+            signals.stopping()
+            print("dphil hil: interrupted; nodes stopped, nothing written", file=sys.stderr)
+            return signals.exit_code()
+        finally:
+            close()
         signals.stopping()  # writing the outputs is not cut short by a second signal
         summary = _write(res, out, args)
         if args.json:
@@ -215,7 +220,7 @@ def run(args: argparse.Namespace) -> int:
         elif not args.quiet:
             _print(res, summary, sc, out, args.mode)
     finally:
-        signals.restore()
+        signals.restore()  # whichever way this ends
     if res.interrupted:
         print(f"dphil hil: interrupted after {res.run.n_steps} of {sc.run.n_steps} steps; "
               f"what was run is written to {out}/ (summary.json \"interrupted\": true)",

@@ -60,7 +60,8 @@ def run_hil(sc: Scenario, opts: HilOptions, out: Path | None = None,
     (KeyboardInterrupt) during the run ends it early: the result covers the steps done (and
     KeyboardInterrupt is raised again if no step was done)."""
     _refuse(opts)
-    _check_spin(opts.spin_s, sc.run.dt_s)
+    if opts.spin_s is not None:
+        check_spin(opts.spin_s, sc.run.dt_s, "HilOptions.spin_s")
     if opts.processes:
         from dphil.run.processes import run_processes
 
@@ -98,15 +99,17 @@ def run_hil(sc: Scenario, opts: HilOptions, out: Path | None = None,
                      scheduling, interrupted)
 
 
-def _check_spin(spin_s: float, dt_s: float) -> None:
-    """HilOptions.spin_s: from 0 to half a step (a SCHED_FIFO loop that never sleeps is
-    throttled by the kernel for 50 ms of every second)."""
+def check_spin(spin_s: float, dt_s: float, name: str) -> None:
+    """A spin from 0 to half a step (a SCHED_FIFO loop that never sleeps is throttled by the
+    kernel for 50 ms of every second); UsageError naming ``name`` otherwise."""
     import math
 
     if not (isinstance(spin_s, (int, float)) and math.isfinite(spin_s)
             and 0.0 <= spin_s <= dt_s / 2):
-        raise UsageError(f"HilOptions.spin_s {spin_s!r}: must be from 0 to half a step "
-                         f"({dt_s / 2:g} s of run.dt_s {dt_s:g} s)")
+        shown = f"{spin_s * 1e3:g} ms" if isinstance(spin_s, (int, float)) else repr(spin_s)
+        raise UsageError(f"{name} {shown}: must be from 0 to half a step ({dt_s * 1e3 / 2:g} ms "
+                         f"of run.dt_s {dt_s:g} s); a loop that never sleeps is throttled by "
+                         "the kernel")
 
 
 def _refuse(opts: HilOptions) -> None:
@@ -155,10 +158,11 @@ def _drive(ports: list[BusPort], opts: HilOptions, n: int, dt: float, monitor: B
         return None, False
     stopped = False
     try:
-        with pacing(len(ports), opts.sched_fifo, opts.spin_s) as how:
+        spin = opts.spin_for(dt)
+        with pacing(len(ports), opts.sched_fifo, spin) as how:
             t_start[0] = time.monotonic() + 0.2
             try:
-                run_paced(ports, n, dt, t_start[0], monitor, progress, spin_s=opts.spin_s,
+                run_paced(ports, n, dt, t_start[0], monitor, progress, spin_s=spin,
                           settle_s=0.05 if opts.interface == "socketcan" else 0.0)
             except KeyboardInterrupt:  # keep what was run and how it was scheduled, say so
                 stopped = True

@@ -49,13 +49,18 @@ class HilOptions:
     #: realtime, one process: try SCHED_FIFO for the pacing thread (kept only if permitted)
     sched_fifo: bool = True
     #: realtime, one process: busy-wait this long before each deadline instead of sleeping
-    #: (a longer spin lowers the lateness a late wake-up causes and costs that share of a core)
-    spin_s: float = SPIN_S
+    #: (a longer spin lowers the lateness a late wake-up causes and costs that share of a core);
+    #: None: realtime.SPIN_S, at most half a step
+    spin_s: float | None = None
     #: the bus log's format (dphil.canbus.logformats.LOG_FORMATS): DIR/bus.log, bus.asc, ...
     log_format: str = "candump"
     #: --processes: how long every node process may take to say it is listening (None: the
     #: longer of 60 s and timeout_s)
     ready_timeout_s: float | None = None
+
+    def spin_for(self, dt_s: float) -> float:
+        """The spin of a run with steps of ``dt_s``."""
+        return min(SPIN_S, dt_s / 2) if self.spin_s is None else self.spin_s
 
     def ready_wait_s(self) -> float:
         """The readiness wait of node processes."""

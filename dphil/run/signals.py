@@ -35,14 +35,20 @@ class StopSignals:
         self._stopping = False  # the stop sequence has begun
         self._old: dict[int, Any] = {}
         self._old_hook: Any = None
+        self._installed = False
+        self._again: threading.Timer | None = None  # a swallowed signal, to be sent again
 
     def install(self) -> bool:
-        """Install the handlers (main thread only; returns False elsewhere)."""
+        """Install the handlers (main thread only; returns False elsewhere; a second call
+        changes nothing)."""
         if threading.current_thread() is not threading.main_thread():
             return False
+        if self._installed:
+            return True
         for sig in STOP_SIGNALS:
             self._old[sig] = signal.signal(sig, self._on_signal)
         self._old_hook, sys.unraisablehook = sys.unraisablehook, self._on_unraisable
+        self._installed = True
         return True
 
     def _on_signal(self, signum: int, frame: FrameType | None) -> None:
@@ -56,20 +62,33 @@ class StopSignals:
         """Our KeyboardInterrupt, swallowed: the signal once more (counted once)."""
         if (unraisable.exc_type is KeyboardInterrupt and self._raised and not self._stopping
                 and self.first is not None):
-            self._raised = False
             self.received -= 1
-            # sent a little later from another thread: sent from here, the handler would run
-            # (and raise) at once, inside this hook; if it lands in such a place again, this
-            # hook sends it again
-            again = threading.Timer(REDELIVER_S, os.kill, (os.getpid(), self.first))
-            again.daemon = True
-            again.start()
+            # sent a little later from another thread (sent from here, the handler would run,
+            # and raise, inside this hook); ``_raised`` stays set until then, so that a signal
+            # landing in this hook is only counted; if the next KeyboardInterrupt is swallowed
+            # too, this hook runs again
+            self._again = threading.Timer(REDELIVER_S, self._redeliver)
+            self._again.daemon = True
+            self._again.start()
             return
         (self._old_hook or sys.__unraisablehook__)(unraisable)
+
+    def _redeliver(self) -> None:
+        """The timer's thread: the stop signal again, unless the stop has begun meanwhile or
+        the handlers are gone."""
+        if self._installed and not self._stopping and self.first is not None:
+            self._raised = False
+            os.kill(os.getpid(), self.first)
+
+    def _cancel(self) -> None:
+        if self._again is not None:
+            self._again.cancel()
+            self._again = None
 
     def stopping(self) -> None:
         """From now on signals are only counted."""
         self._stopping = True
+        self._cancel()
 
     def exit_code(self) -> int:
         """The shell's code for a run stopped by a signal: 128 + its number (130 for SIGINT,
@@ -77,9 +96,15 @@ class StopSignals:
         return 128 + int(self.first if self.first is not None else signal.SIGINT)
 
     def restore(self) -> None:
-        """The handlers from before :meth:`install`."""
+        """The handlers from before :meth:`install` (a second call changes nothing; restore
+        nested instances in the reverse order of their installs)."""
+        self._cancel()
+        if not self._installed:
+            return
+        self._installed = False
         for sig, old in self._old.items():
             signal.signal(sig, old)
         self._old = {}
-        if self._old_hook is not None:
-            sys.unraisablehook, self._old_hook = self._old_hook, None
+        if sys.unraisablehook == self._on_unraisable:  # not replaced since: ours to put back
+            sys.unraisablehook = self._old_hook or sys.__unraisablehook__
+        self._old_hook = None

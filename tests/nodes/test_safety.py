@@ -223,6 +223,24 @@ def test_a_stop_signal_swallowed_by_a_finaliser_still_stops_the_run(capsys):
     assert "Exception ignored" not in capsys.readouterr().err
 
 
+def test_a_signal_to_send_again_is_dropped_once_stopping_or_restored():
+    import sys
+
+    from dphil.run.signals import REDELIVER_S, StopSignals
+
+    before_hook, before_int = sys.unraisablehook, signal.getsignal(signal.SIGINT)
+    for end in ("stopping", "restore"):
+        sig = StopSignals()
+        assert sig.install() and sig.install()  # a second install changes nothing
+        sig.first, sig._raised = signal.SIGINT, True  # as after a KeyboardInterrupt swallowed
+        sig._on_unraisable(type("U", (), {"exc_type": KeyboardInterrupt})())
+        getattr(sig, end)()
+        time.sleep(10 * REDELIVER_S)  # no KeyboardInterrupt here: the timer was cancelled
+        sig.restore()
+        sig.restore()
+    assert sys.unraisablehook is before_hook and signal.getsignal(signal.SIGINT) is before_int
+
+
 @pytest.mark.parametrize("state,alive", [("STOPPED", False), ("PRE_OPERATIONAL", False),
                                          ("OPERATIONAL", True)])
 def test_alive_check_counts_only_operational_ecus(state, alive, monkeypatch, capsys):

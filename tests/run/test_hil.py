@@ -143,7 +143,7 @@ def test_spin_that_leaves_no_sleep_or_does_not_apply_is_refused(capsys):
     from dphil.cli.main import main
     from dphil.errors import UsageError
 
-    for argv, says in ((["--mode", "realtime", "--spin-ms", "6"], "at most half a step"),
+    for argv, says in ((["--mode", "realtime", "--spin-ms", "6"], "to half a step"),
                        (["--spin-ms", "1"], "only for --mode realtime")):
         assert main(["hil", *argv, "--duration", "1", "--no-plots", "-q"]) == 2
         err = capsys.readouterr().err
@@ -152,3 +152,23 @@ def test_spin_that_leaves_no_sleep_or_does_not_apply_is_refused(capsys):
     for bad in (float("nan"), -0.001, 0.006):
         with pytest.raises(UsageError, match=r"HilOptions\.spin_s"):
             run_hil(sc, HilOptions(mode="realtime", spin_s=bad))
+
+
+def test_the_default_spin_fits_any_step(tmp_path):
+    """No --spin-ms: 1 ms, or half a step where steps are shorter than 2 ms."""
+    sc = load_scenario("paper", ["run.dt_s=0.001", "run.duration_s=0.2"])
+    assert run_hil(sc, HilOptions(), tmp_path / "a").run.n_steps == 200  # lockstep
+    hil = run_hil(sc, HilOptions(mode="realtime"), tmp_path / "b")
+    assert hil.realtime is not None and hil.realtime["spin_ms"] == 0.5
+
+
+def test_hil_puts_the_signal_handlers_back_whichever_way_it_ends():
+    import signal
+    import sys
+
+    from dphil.cli.main import main
+
+    before = sys.unraisablehook, signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM)
+    assert main(["hil", "-i", "socketcan", "-c", "can0", "--duration", "1", "-q"]) == 2  # refused
+    assert (sys.unraisablehook, signal.getsignal(signal.SIGINT),
+            signal.getsignal(signal.SIGTERM)) == before
