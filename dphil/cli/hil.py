@@ -27,27 +27,28 @@ if TYPE_CHECKING:
     from dphil.scenario import Scenario
 
 
-def _spin_ms(text: str) -> float:
+def _finite(text: str) -> float | None:
+    """``text`` as a finite float, else None."""
     import math
 
     try:
         value = float(text)
     except ValueError:
-        value = math.nan
-    if not (math.isfinite(value) and 0 <= value <= 10):
+        return None
+    return value if math.isfinite(value) else None
+
+
+def _spin_ms(text: str) -> float:
+    value = _finite(text)
+    if value is None or not 0 <= value <= 10:
         raise argparse.ArgumentTypeError(f"must be a number of milliseconds from 0 to 10, got "
                                          f"{text!r}")
     return value + 0.0  # -0 is 0
 
 
 def _positive_seconds(text: str) -> float:
-    import math
-
-    try:
-        value = float(text)
-    except ValueError:
-        value = math.nan
-    if not (math.isfinite(value) and value > 0):
+    value = _finite(text)
+    if value is None or not value > 0:
         raise argparse.ArgumentTypeError(f"must be a finite number of seconds > 0, got {text!r}")
     return value
 

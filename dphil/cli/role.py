@@ -253,12 +253,11 @@ def _run_and_stop(role: str, args: argparse.Namespace, sc: Any, node: Any, port:
             _zero_pitch(port, gate, args, n * dt, say)
         port.release_held()
         bus.shutdown()
-    if rc == EXIT_OK or role != "plant":  # the rows a node still holds, also after a stop
-        try:  # (the plant's finish records its last step: only for a completed run)
-            node.finish(n)
-        except Exception as exc:  # the outputs are written all the same
-            print(f"dphil {role}: finishing the trace: {type(exc).__name__}: {exc}",
-                  file=sys.stderr)
+    try:  # the rows a node still holds, also after a stop
+        node.finish(n)
+    except Exception as exc:  # the outputs are written all the same
+        print(f"dphil {role}: finishing the trace: {type(exc).__name__}: {exc}",
+              file=sys.stderr)
     if rc > 128:
         say("interrupted" + (f" ({signals.received} signals)" if signals.received > 1 else ""))
     _write_outputs(role, args, node, port, bus, info, gate, signals.received)

@@ -56,6 +56,7 @@ class PlantNode(Node):
         self._fb_last_k = [0] * 6
         self._fb_news = True  # feedback arrived since the last check
         self._fb_deadline = -1  # until this step no thruster can fall silent
+        self._last_k = -1  # the last step done (a run stopped early ends before n_steps - 1)
         self.silent = [False] * 6
         self.position_range_m = 1310.0  # what Pos_measurement carries (dbc/dphil.dbc: +-1310.72)
         self._out_of_range = False
@@ -133,6 +134,7 @@ class PlantNode(Node):
     def step(self, k: int) -> list[Message]:
         """Integrate [k-1, k] under what was reported during step k-1, then measure eta(k)."""
         tr = self.trace
+        self._last_k = k
         if self._fb_news or k > self._fb_deadline:
             self._watch_thrusters(k)
         ship = self.ship
@@ -173,12 +175,14 @@ class PlantNode(Node):
         return out
 
     def finish(self, n_steps: int) -> None:
-        """Record tau for the last step (integrated by no further step)."""
+        """Record tau for the last step done (integrated by no further step): step
+        n_steps - 1, or the step a stopped run ended with."""
         tr = self.trace
-        if tr:
+        last = min(n_steps - 1, self._last_k)
+        if tr and last >= 0:
             ship = self.ship
             u, v, r = ship.nu
-            tr["tau"][n_steps - 1] = self.thrust_force()
-            tr["d_w"][n_steps - 1] = self.env.force(n_steps - 1, ship.state[2], u, v, r)
-            tr["thrust_n"][n_steps - 1] = self.thrust
+            tr["tau"][last] = self.thrust_force()
+            tr["d_w"][last] = self.env.force(last, ship.state[2], u, v, r)
+            tr["thrust_n"][last] = self.thrust
 
