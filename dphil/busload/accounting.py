@@ -117,6 +117,9 @@ class BusLoadMeter(can.Listener):
         self.bad_line_examples: list[str] = []
         self.listener_errors = 0
         self.listener_error_examples: list[str] = []
+        #: frames the kernel dropped on the listening socket before the meter saw them (its
+        #: receive queue was full: dphil.canbus.rxqueue), set by whoever owns the socket
+        self.rx_dropped = 0
         self.sources: list[str] = []
         #: logs whose file header declares more than could be read (truncated or corrupt)
         self.incomplete_sources: list[str] = []
@@ -335,6 +338,8 @@ class BusLoadMeter(can.Listener):
         }
         if state.late_frames:
             data["late_frames"] = state.late_frames
+        if self.rx_dropped:
+            data["rx_dropped"] = self.rx_dropped
         report = BusLoadReport(cast(dict[str, Any], data), intervals)
         if fig.n:
             report.timeline_t, report.timeline_load, report.timeline_operational = fig.timeline()

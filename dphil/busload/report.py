@@ -79,6 +79,9 @@ def format_table(data: Mapping[str, Any]) -> str:
         f"error frames: {data['error_frames']}, bad lines: {data['bad_lines']}, "
         f"listener errors: {data['listener_errors']}"
     )
+    if data.get("rx_dropped"):
+        lines.append(f"DROPPED: {data['rx_dropped']} frames lost in the receive queue (the "
+                     "reader fell behind): not in any figure")
     return "\n".join(lines)
 
 
@@ -363,7 +366,9 @@ def _head_html(d: Mapping[str, Any], title: str) -> list[str]:
         f"Nominal bitrate {d['bitrate']:.0f} bit/s; stuffing: {html.escape(d['stuffing_model'])}"
         f"<br>{html.escape(d['fd_model'])}<br>Duration {d['duration_s']:.3f} s; peak load over "
         f"sliding windows of {', '.join(f'{w:g} s' for w in d['windows_s'])}.<br>"
-        f"Error frames {d['error_frames']}, bad log lines {d['bad_lines']}.</p>",
+        f"Error frames {d['error_frames']}, bad log lines {d['bad_lines']}"
+        + (f"; <b>{d['rx_dropped']} frames dropped by the kernel</b> (the receive queue was "
+           "full): not in any figure" if d.get("rx_dropped") else "") + ".</p>",
     ]
 
 

@@ -114,6 +114,9 @@ class ReportData(TypedDict):
     channels: list[ChannelRow]
     #: only when some frames came too far out of time order (live; a log is read again)
     late_frames: NotRequired[int]
+    #: only when the listening socket's receive queue overflowed (live): frames the kernel
+    #: dropped before the meter saw them, in none of the figures
+    rx_dropped: NotRequired[int]
     timeline: NotRequired[Timeline]
 
 

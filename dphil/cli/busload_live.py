@@ -12,6 +12,7 @@ from dphil.busload.live import measure_live
 from dphil.busload.meter import DEFAULT_WINDOWS, HISTOGRAM_SAMPLES, BusLoadMeter, Names
 from dphil.busload.report import format_table, write_html
 from dphil.canbus.port import open_bus
+from dphil.canbus.rxqueue import RxQueue
 from dphil.cli.busload_output import warn_late, write_json_report
 from dphil.errors import BusError
 from dphil.resources import dbc_path
@@ -44,6 +45,7 @@ def run_live(args: argparse.Namespace) -> int:
                          windows=tuple(args.window or DEFAULT_WINDOWS), names=names,
                          data_bitrate=args.data_bitrate,
                          interval_samples=HISTOGRAM_SAMPLES if args.html else 0)
+    rx = RxQueue.attach(bus)  # as candump -r / -d: a large queue, and its drops counted
     live = sys.stdout.isatty() and not (args.quiet or args.json == "-")
     print(f"dphil busload: measuring {info.describe()} (listening only"
           f"{f', {args.duration:g} s' if args.duration else ', Ctrl-C to stop'})",
@@ -62,9 +64,15 @@ def run_live(args: argparse.Namespace) -> int:
     except KeyboardInterrupt:  # Ctrl-C: what was measured is reported and written, exit 130
         measured, interrupted = time.monotonic() - t0, True
     finally:
+        if rx is not None:
+            meter.rx_dropped = rx.dropped()
         bus.shutdown()
     report = meter.report()
     warn_late(report.data, meter.reorder_margin)
+    if meter.rx_dropped:
+        print(f"warning: the kernel dropped {meter.rx_dropped} frames on this socket (its "
+              f"receive queue of {rx.rcvbuf_bytes // 1024 if rx else 0} kB was full): they are "
+              "in no figure", file=sys.stderr)
     if not (args.quiet or args.json == "-"):
         print(format_table(report.data))
     print(f"dphil busload: {meter.frames} frames in {measured:.1f} s on {info.describe()}"

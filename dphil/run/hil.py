@@ -28,6 +28,7 @@ from dphil.canbus.codec import Codec
 from dphil.canbus.faults import FaultyBus, wrap_bus
 from dphil.canbus.logformats import log_name
 from dphil.canbus.port import BusInfo, BusPort, id_filters, open_bus
+from dphil.canbus.rxqueue import RxQueue
 from dphil.errors import SafetyError, UsageError
 from dphil.nodes.controller import ControllerNode
 from dphil.nodes.plant import PlantNode
@@ -71,6 +72,7 @@ def run_hil(sc: Scenario, opts: HilOptions, out: Path | None = None,
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
     mon_bus, info = _open(opts, channel, None)
+    rx = RxQueue.attach(mon_bus)
     log_path = out / log_name(opts.log_format) if out else None
     monitor = Monitor(log_path, channel, opts.bitrate, opts.stuffing,
                       dt if opts.mode == "lockstep" else None)
@@ -86,6 +88,8 @@ def run_hil(sc: Scenario, opts: HilOptions, out: Path | None = None,
     finally:
         for p in ports:
             p.bus.shutdown()
+        if rx is not None:
+            monitor.note_dropped(rx.dropped(), rx.rcvbuf_bytes)
         mon_bus.shutdown()
         monitor.stop()
     res = _run_result(sc, opts, ports, n, wall, seed)

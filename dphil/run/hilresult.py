@@ -109,6 +109,8 @@ class HilResult:
                                     frames=r["frames"], bits=r["bits"], load_pct=r["load_pct"])
                          for r in b["ids"]],
         }
+        if b.get("rx_dropped"):  # frames the monitor's socket lost: in no figure above
+            s["busload"]["rx_dropped"] = b["rx_dropped"]
         s["nodes"] = self.nodes
         if self.realtime is not None:
             s["realtime"] = self.realtime

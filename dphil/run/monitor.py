@@ -4,6 +4,7 @@ the bus itself, on sim time in lockstep."""
 from __future__ import annotations
 
 import copy
+import logging
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -15,6 +16,8 @@ from dphil.canbus.logformats import open_writer
 from dphil.canbus.port import BusPort, PortStats
 from dphil.protocol.messages import Heartbeat, NodeId, PositionMeasurement, SimSync
 from dphil.resources import dbc_path
+
+log = logging.getLogger(__name__)
 
 
 class Monitor(can.Listener):
@@ -66,6 +69,15 @@ class Monitor(can.Listener):
         self.meter.on_message_received(msg)
         if self.writer is not None:
             self.writer.on_message_received(msg)
+
+    def note_dropped(self, frames: int, rcvbuf_bytes: int) -> None:
+        """Frames the kernel dropped on the monitor's socket (dphil.canbus.rxqueue): bus.log
+        and every bus-load figure miss them, so they are counted in the report and said."""
+        if frames:
+            self.meter.rx_dropped += frames
+            log.warning("the bus monitor's socket dropped %d frames (its receive queue of %d kB "
+                        "was full): bus.log and the bus-load figures miss them", frames,
+                        rcvbuf_bytes // 1024)
 
     def on_error(self, exc: Exception) -> None:  # never let the notifier thread die
         self.meter.on_error(exc)

@@ -214,9 +214,11 @@ class _BusWatch:
         import can
 
         from dphil.canbus.port import open_bus
+        from dphil.canbus.rxqueue import RxQueue
         from dphil.run.monitor import Monitor
 
         self.bus, self.info = open_bus("socketcan", channel, None, receive_own_messages=False)
+        self.rx = RxQueue.attach(self.bus)  # a slow orchestrator must not lose frames unseen
         self.monitor = Monitor(log_path, channel, opts.bitrate, opts.stuffing,
                                sc.run.dt_s if opts.mode == "lockstep" else None)
         self.notifier = can.Notifier(self.bus, [self.monitor], timeout=0.05)
@@ -224,6 +226,8 @@ class _BusWatch:
     def close(self, linger_s: float = 0.0) -> None:
         time.sleep(linger_s)  # let the monitor read the last frames
         self.notifier.stop()
+        if self.rx is not None:
+            self.monitor.note_dropped(self.rx.dropped(), self.rx.rcvbuf_bytes)
         self.bus.shutdown()
         self.monitor.stop()
 

@@ -103,6 +103,8 @@ class BusLoadSummary(TypedDict):
     operational: BusTotals
     sim_only: BusTotals
     channels: list[BusChannel]
+    #: only when the monitor's socket lost frames (its receive queue was full): in no figure
+    rx_dropped: NotRequired[int]
 
 
 class BusDescription(TypedDict):

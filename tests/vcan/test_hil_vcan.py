@@ -40,6 +40,7 @@ def test_multiprocess_lockstep_equals_simulation(artefact_dir: Path) -> None:
     with canutils.start_candump(artefact_dir / "candump.log") as dump:
         hil = run_hil(sc, opts(processes=True), artefact_dir / "hil")
         theirs = dump.stop()
+    assert hil.busload.get("rx_dropped", 0) == 0, "the monitor's socket dropped frames"
     tap = FrameTap(artefact_dir / "sim.log", sc.run.dt_s)
     sim = simulate(sc, "self", tap=tap)
     tap.close()

@@ -170,3 +170,24 @@ def test_canbusload_counts_the_traffic(artefact_dir: Path) -> None:
     for row in rows:
         assert row.bitrate == bitrate
         assert row.load_percent == row.bits_total * 100 // bitrate
+
+
+def test_a_full_receive_queue_is_counted_not_silent() -> None:
+    """dphil.canbus.rxqueue on AF_CAN: of a burst into a small queue read only afterwards,
+    every frame was either received or counted as dropped by the kernel."""
+    from dphil.canbus.rxqueue import RxQueue
+
+    reader = can.Bus(interface="socketcan", channel=canutils.interface())
+    sender = open_bus()
+    try:
+        queue = RxQueue.attach(reader, 4096)
+        assert queue is not None and queue.dropped() == 0
+        send_all(sender, ID_PARENT, N_FRAMES)
+        received = 0
+        while (msg := reader.recv(timeout=0.5)) is not None:
+            received += msg.arbitration_id == ID_PARENT
+        assert queue.dropped() > 0
+        assert received + queue.dropped() == N_FRAMES
+    finally:
+        sender.shutdown()
+        reader.shutdown()
