@@ -163,14 +163,21 @@ class BusPort:
 
     def send(self, messages: Sequence[Message], timestamp: float) -> None:
         """Encode and send; ENOBUFS is retried a bounded number of times, then counted."""
+        for frame in self.frames(messages, timestamp):
+            self.send_frame(frame)
+
+    def frames(self, messages: Sequence[Message], timestamp: float) -> list[can.Message]:
+        """The frames :meth:`send` would send for ``messages`` (through the outgoing gate,
+        encoded with the next alive counters), not sent."""
         if self.outgoing is not None:
             messages = self.outgoing(timestamp, list(messages))
+        out = []
         for msg in messages:
             try:
-                frame = self.codec.encode(msg, timestamp)
+                out.append(self.codec.encode(msg, timestamp))
             except NotCarried:  # a real bus through a mapping may lack e.g. this heartbeat
                 continue
-            self.send_frame(frame)
+        return out
 
     def send_frame(self, frame: can.Message) -> bool:
         """Send one frame with bounded retry; False if it could not be sent."""

@@ -13,6 +13,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from itertools import chain
+from typing import Any
 
 import numpy as np
 
@@ -120,6 +121,9 @@ class ControllerNode(Node):
         self._rate_a = math.exp(-self.dt / sc.trigger.omega_dot_filter_s)
         self._wake = -math.inf  # no channel can be due before this sim time
         self._nn_k = -2  # the last step that updated the NN weights
+        #: step k's values for catch_up() (the updates to step k + 1), until it has run
+        self._deferred: tuple[Any, ...] | None = None
+        self._nn_ahead: tuple[Any, ...] | None = None  # _nn_terms for the next step
         self._trace_n = 0  # steps in the trace (0: none)
         self._rows = TraceRows([])
         self._held_row = tuple(self.held)  # held, as of the last transmission
@@ -251,6 +255,9 @@ class ControllerNode(Node):
         return sig, (o0, o1, o2, o3, o4, u6, beta6)
 
     def step(self, k: int) -> list[Message]:
+        """Step k up to its commands (eq. (23)); the updates for step k + 1 are left to
+        :meth:`catch_up`."""
+        self.catch_up()
         out: list[Message] = []
         if k % self.hb_every == 0:
             out.append(self._heartbeat)
@@ -260,14 +267,14 @@ class ControllerNode(Node):
             self._watch_thrusters(k)
         dt = self.dt
         obs = self.observer
-        nn = obs.nn
         dpf = self.dp_filter
         eta = self._position(k)
         c, s = math.cos(eta[2]), math.sin(eta[2])  # R(psi)
         nu_hat = obs.nu_hat if dpf is None or not dpf.p.feed_velocity else dpf.nu_hat
-        s_v = nn.basis(nu_hat)  # S_v(v-hat), eq. (11)
-        wts, w_norm = nn.products()  # W-hat^T S (eq. (10)); |W-hat| after the last update
-        f_nn = obs.nn_force_of(wts)  # eq. (13)
+        terms, self._nn_ahead = self._nn_ahead, None
+        if terms is None or terms[0] is not nu_hat:  # not computed ahead for this v-hat
+            terms = self._nn_terms(nu_hat)
+        _, s_v, w_norm, f_nn = terms
         if self._eta_d_at is not None:  # the set point of the moves at t_k ([[events]])
             x_d, y_d, psi_d = self._eta_d_at(k * dt)
             self.law.eta_d = (x_d, y_d, math.radians(psi_d))
@@ -276,21 +283,43 @@ class ControllerNode(Node):
             raise NonFiniteState(f"controller: the control law's omega (p1..p6, beta6 "
                                  f"components) is not finite at t = {k * dt:g} s (step {k}): "
                                  f"{[float(w) for w in omega]}")
-        nn.update(s_v, v_e, dt)  # eq. (22)
-        obs.step(eta, c, s, self.tau_applied(), f_nn, dt)  # eq. (12)
-        if dpf is not None:
-            dpf.predict(self.tau_applied(), dt)  # (PO1)-(PO4) to the next step
-
         sig, law = self.channel_signals(omega)
         rate = self._update_rate(law, sig[5], dt)
 
         t = k * dt
         if t >= self._wake:
             self._trigger(k, t, sig, out)
+        # what only step k + 1 needs waits for catch_up() (after the sends, in real time)
+        self._deferred = (k, s_v, v_e, eta, c, s, self.tau_applied(), f_nn, alpha2, sig, rate,
+                          w_norm)
+        return out
+
+    def catch_up(self) -> None:
+        """The rest of the last step: the NN and observer updates to step k + 1 (eq. (22),
+        (12)), the DP filter's prediction and the trace row; each from that step's values."""
+        d = self._deferred
+        if d is None:
+            return
+        self._deferred = None
+        k, s_v, v_e, eta, c, s, tau, f_nn, alpha2, sig, rate, w_norm = d
+        dt = self.dt
+        self.observer.nn.update(s_v, v_e, dt)  # eq. (22)
+        self.observer.step(eta, c, s, tau, f_nn, dt)  # eq. (12)
+        if self.dp_filter is not None:
+            self.dp_filter.predict(tau, dt)  # (PO1)-(PO4) to the next step
         if k < self._trace_n:
             self._trace_row(k, alpha2, sig, rate, w_norm)
         self._nn_k = k
-        return out
+        # the network at the observer's v-hat, for the next step (which computes it again
+        # if the DP filter's v-hat, corrected by its measurement, is used instead)
+        self._nn_ahead = self._nn_terms(self.observer.nu_hat)
+
+    def _nn_terms(self, nu_hat: tuple[float, float, float]) -> tuple[Any, ...]:
+        """(v-hat, S_v(v-hat), |W-hat|, the NN force) for a step at ``nu_hat``."""
+        nn = self.observer.nn
+        s_v = nn.basis(nu_hat)  # S_v(v-hat), eq. (11)
+        wts, w_norm = nn.products()  # W-hat^T S (eq. (10)); |W-hat| after the last update
+        return nu_hat, s_v, w_norm, self.observer.nn_force_of(wts)  # eq. (13)
 
     def _position(self, k: int) -> tuple[float, float, float]:
         """eta for step k: the measurement (the observer's estimate while it is stale), or,
@@ -362,4 +391,5 @@ class ControllerNode(Node):
 
     def finish(self, n_steps: int) -> None:
         """Write the trace rows still collected (a run that stops before its last step)."""
+        self.catch_up()
         self._rows.flush()

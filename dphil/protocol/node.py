@@ -46,6 +46,13 @@ class Node(ABC):
     def step(self, k: int) -> list[Message]:
         """Do the work of step ``k`` (sim time k * dt) and return the messages to send."""
 
+    def catch_up(self) -> None:
+        """Do what is left of the last step that only later steps need.  A real-time driver
+        calls it after the step's frames are sent, in the slack before the next instant;
+        ``step`` and ``finish`` do it first if it was not called, so calling it changes no
+        result, only when the work is done."""
+        return None
+
     def allocate_trace(self, n_steps: int, columns: dict[str, int]) -> None:
         """Preallocate the per-step trace arrays (NaN until written)."""
         self.trace = {

@@ -9,7 +9,9 @@ Two drivers:
   each instant, in lockstep order (plant, controller, ECUs), on absolute deadlines on
   ``time.monotonic``: it sleeps to just before the deadline and spins the rest (the last
   ``spin_s``), instead of one thread per node contending for the GIL, each sleeping to its own
-  schedule.  Optionally SCHED_FIFO for the pacing thread, where the OS permits it.
+  schedule.  Optionally SCHED_FIFO for the pacing thread, where the OS permits it.  The
+  plant, first in that order, reads only earlier steps' frames: on the in-process bus its
+  step is computed and encoded in the slack before its instant and only sent at it.
 
 The cyclic garbage collector never runs inside a step of the pacing loop: :func:`pacing`
 collects and freezes what exists before the loop, and :func:`run_paced` turns automatic
@@ -32,10 +34,11 @@ from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any
 
+import can
 import numpy as np
 
 from dphil.canbus.port import BusPort
-from dphil.run.lockstep import pending_counter
+from dphil.run.lockstep import delivers_in_send, pending_counter
 
 #: spin (busy-wait) the last this-many seconds before each deadline of the pacing loop: a
 #: tenth of a 10-ms step's core.  Measured on a 2-core Firecracker VM (bench/bench_hil.py
@@ -89,6 +92,7 @@ def run_realtime(port: BusPort, n_steps: int, dt_s: float, t0_monotonic: float,
         if out:
             port.send(out, time.time())
         lat.append(time.monotonic() - due)
+        port.node.catch_up()  # what only the next step needs, after the sends
         if on_step is not None:
             on_step(k)
 
@@ -260,11 +264,13 @@ def run_paced(ports: Sequence[BusPort], n_steps: int, dt_s: float, t0_monotonic:
     Step k: wait for the deadline (sleep, then spin the last ``spin_s``); then for each port
     in order: release the fault wrapper's due frames, dispatch what has arrived, step the node,
     send with a ``clock()`` timestamp, and record the lateness (when its sends left, against
-    the deadline) in ``port.stats.lateness_s``.  The monitor, the progress callback and any
-    garbage collection (:class:`SlackCollector`) run after the last node, in the slack before
-    the next deadline.  A late step is not skipped: the loop catches up on absolute deadlines.
-    ``stop`` ends the run early.  At the end, held fault frames are released and, after
-    ``settle_s``, every port and the monitor drained.
+    the deadline) in ``port.stats.lateness_s``.  The first node (the plant), whose step reads
+    only earlier steps' frames, is stepped and encoded ahead in the slack before its deadline
+    where that gives the same step (:func:`_ahead`); its frames are sent at the deadline.  The
+    monitor, the progress callback and any garbage collection (:class:`SlackCollector`) run
+    after the last node, in the slack before the next deadline.  A late step is not skipped:
+    the loop catches up on absolute deadlines.  ``stop`` ends the run early.  At the end, held
+    fault frames are released and, after ``settle_s``, every port and the monitor drained.
     """
     with SlackCollector() as collector:
         try:
@@ -289,28 +295,69 @@ def _paced_steps(ports: Sequence[BusPort], n_steps: int, dt_s: float, t0_monoton
     """The pacing loop of :func:`run_paced`; False if ``stop`` ended it early."""
     work = [(p, p.faults, p.stats.lateness_s, pending_counter(p.bus)) for p in ports]
     mon_pending = pending_counter(monitor.bus) if monitor is not None else None
+    ahead = _ahead(ports)
     every = max(1, n_steps // 200)
     monotonic = time.monotonic
+    held: list[can.Message] | None = None
     for k in range(n_steps):
         if stop is not None and stop.is_set():
             return False
+        if k == 0 and ahead is not None:
+            held = ahead(0)
         due = t0_monotonic + k * dt_s
         _sleep_until(due, spin_s)
         for port, faults, lat, pending in work:
-            if faults is not None:  # a fault wrapper releases delayed frames that are due
-                faults.poll()
-            if pending is None or pending():
-                port.drain()
-            out = port.node.step(k)
-            if out:
-                port.send(out, clock())
+            if held is not None:  # the first node's step k, computed and encoded in the slack
+                now = clock()
+                for frame in held:
+                    frame.timestamp = now
+                    port.send_frame(frame)
+                held = None
+            else:
+                if faults is not None:  # a fault wrapper releases delayed frames that are due
+                    faults.poll()
+                if pending is None or pending():
+                    port.drain()
+                out = port.node.step(k)
+                if out:
+                    port.send(out, clock())
             lat.append(monotonic() - due)
+        for port in ports:  # what only the next step needs, now that the sends are out
+            port.node.catch_up()
         if monitor is not None and (mon_pending is None or mon_pending()):
             monitor.drain()
         if progress is not None and k % every == 0:
             progress(k, n_steps, sum(p.stats.sent for p in ports))
+        if ahead is not None and k + 1 < n_steps:
+            held = ahead(k + 1)
         collector.between_steps(due + dt_s)
     return True
+
+
+def _ahead(ports: Sequence[BusPort]) -> Callable[[int], list[can.Message]] | None:
+    """Step k of the first node (the plant), computed and encoded in the slack after step
+    k - 1, its frames to be stamped and sent at the instant; None where that could change what
+    it computes.
+
+    In lockstep order the first node's step k reads only frames of steps before k, and on a
+    bus that delivers within send() (inproc) they have all arrived once step k - 1 is done:
+    computing it then gives exactly the step it would compute at its instant, and its frames
+    still leave at the instant (only its lateness loses the step's work).  Not with a fault
+    wrapper on that node (what it lets through depends on when it is asked) nor on a kernel
+    bus (frames of step k - 1 may still be on their way)."""
+    if not ports:
+        return None
+    first = ports[0]
+    if first.faults is not None or not delivers_in_send(first.bus):
+        return None
+    pending = pending_counter(first.bus)
+
+    def step(k: int) -> list[can.Message]:
+        if pending is None or pending():
+            first.drain()
+        return first.frames(first.node.step(k), 0.0)  # the timestamp: when it is sent
+
+    return step
 
 
 def _record_collections(collector: SlackCollector) -> None:

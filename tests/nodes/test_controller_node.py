@@ -90,7 +90,8 @@ def test_ecu_reporting_stopped_is_taken_out_of_the_allocation():
 
 def test_trace_rows_are_every_steps_values():
     """Rows are collected and written in blocks, |W-hat| a step late: the trace still holds at
-    row k what the node had after step k (NaN before the first measurement)."""
+    row k what the node had after step k and its catch-up (NaN before the first
+    measurement)."""
     import numpy as np
 
     n = 400
@@ -99,6 +100,7 @@ def test_trace_rows_are_every_steps_values():
     seen = {}
     for k in range(n):
         feed(c, k, measure=k >= 5)
+        c.catch_up()  # the updates to step k + 1 (the next step would do them first)
         if k >= 5:
             seen[k] = (c.observer.eta_hat, tuple(c.law.lam), c.observer.nn.norms(),
                        tuple(c.held))
@@ -124,3 +126,27 @@ def test_trace_of_a_run_stopped_early_is_written_by_finish():
     tr = c.trace
     assert np.isfinite(tr["omega"][:300]).all() and np.isnan(tr["omega"][300:]).all()
     assert np.isfinite(tr["w_norm"][:299]).all()  # the last one is known a step later
+
+
+def test_catch_up_after_the_sends_changes_nothing():
+    """A real-time driver calls catch_up() after each step's sends (in the slack); a lockstep
+    driver never does (step does it first): the commands and the trace are the same, bit for
+    bit, and finish() completes a step that was not caught up."""
+    import numpy as np
+
+    n = 300
+    a, b = node(), node()
+    a.start(n)
+    b.start(n)
+    sent_a, sent_b = [], []
+    for k in range(n):
+        sent_a.append(feed(a, k, measure=k >= 3))
+        sent_b.append(feed(b, k, measure=k >= 3))
+        b.catch_up()
+        b.catch_up()  # twice: the second does nothing
+    a.finish(n)
+    b.finish(n)
+    assert sent_a == sent_b and any(sent_a)
+    for key in a.trace:
+        assert np.array_equal(a.trace[key], b.trace[key], equal_nan=True), key
+    assert not np.isnan(a.trace["eta_hat"][n - 1]).any()  # the last step, by finish()

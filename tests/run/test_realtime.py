@@ -4,6 +4,7 @@ Structure only: the timing figures are bench/bench_hil.py's."""
 
 import gc
 import json
+import math
 import os
 import sys
 import threading
@@ -33,7 +34,7 @@ class Recorder(Node):
         self.name, self.node_id, self.log, self.got = name, node_id, log, []
 
     def handle(self, msg):
-        self.got.append(msg)
+        self.got.append((msg, time.monotonic()))
 
     def step(self, k):
         self.log.append((k, self.name, threading.get_ident(), time.monotonic(),
@@ -59,8 +60,17 @@ def test_one_thread_steps_every_node_in_order_never_early():
         (k, f"n{i}") for k in range(n) for i in range(3)]  # every instant, in port order
     assert {ident for _, _, ident, _, _ in log} == {threading.get_ident()}  # this thread
     assert {count for *_, count in log} == {threads_before}  # and no other was started
-    for k, _, _, at, _ in log:
-        assert at >= t0 + k * dt  # never before its instant (absolute deadlines)
+    for k, name, _, at, _ in log:
+        # never before its instant (absolute deadlines); the first node (its step reads only
+        # earlier steps) is stepped in the slack after step k - 1 (step 0 before the loop),
+        # and its frames are sent at k
+        assert at >= (t0 + (k - 1) * dt if k else -math.inf) if name == "n0" else t0 + k * dt
+    for p in ports[1:]:
+        step_of_n0 = [m.node for m, _ in p.node.got].count(int(NodeId.PLANT))
+        assert step_of_n0 == n
+        got_n0 = [at for m, at in p.node.got if m.node == int(NodeId.PLANT)]
+        for k, at in enumerate(got_n0):  # ... received no earlier than its instant
+            assert at >= t0 + k * dt
     for p in ports:
         assert len(p.stats.lateness_s) == n and min(p.stats.lateness_s) >= 0.0
         stats = lateness_stats(p.stats.lateness_s)
