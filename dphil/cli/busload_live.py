@@ -8,10 +8,12 @@ import sys
 import time
 from typing import Any
 
+import can
+
 from dphil.busload.live import measure_live
 from dphil.busload.meter import DEFAULT_WINDOWS, HISTOGRAM_SAMPLES, BusLoadMeter, Names
 from dphil.busload.report import format_table, write_html
-from dphil.canbus.port import open_bus
+from dphil.canbus.port import BusInfo, open_bus
 from dphil.canbus.rxqueue import RxQueue
 from dphil.cli.busload_output import warn_late, write_json_report
 from dphil.errors import BusError
@@ -45,6 +47,12 @@ def run_live(args: argparse.Namespace) -> int:
                          windows=tuple(args.window or DEFAULT_WINDOWS), names=names,
                          data_bitrate=args.data_bitrate,
                          interval_samples=HISTOGRAM_SAMPLES if args.html else 0)
+    return _measure(args, bus, info, meter)
+
+
+def _measure(args: argparse.Namespace, bus: can.BusABC, info: BusInfo,
+             meter: BusLoadMeter) -> int:
+    """Measure, then report and write; the bus is shut down whatever happens."""
     rx = RxQueue.attach(bus)  # as candump -r / -d: a large queue, and its drops counted
     live = sys.stdout.isatty() and not (args.quiet or args.json == "-")
     print(f"dphil busload: measuring {info.describe()} (listening only"
@@ -69,10 +77,10 @@ def run_live(args: argparse.Namespace) -> int:
         bus.shutdown()
     report = meter.report()
     warn_late(report.data, meter.reorder_margin)
-    if meter.rx_dropped:
+    if rx is not None and meter.rx_dropped:
         print(f"warning: the kernel dropped {meter.rx_dropped} frames on this socket (its "
-              f"receive queue of {rx.rcvbuf_bytes // 1024 if rx else 0} kB was full): they are "
-              "in no figure", file=sys.stderr)
+              f"receive queue of {rx.rcvbuf_bytes // 1024} kB was full): they are in no figure",
+              file=sys.stderr)
     if not (args.quiet or args.json == "-"):
         print(format_table(report.data))
     print(f"dphil busload: {meter.frames} frames in {measured:.1f} s on {info.describe()}"

@@ -305,14 +305,14 @@ class ControllerNode(Node):
         dt = self.dt
         self.observer.nn.update(s_v, v_e, dt)  # eq. (22)
         self.observer.step(eta, c, s, tau, f_nn, dt)  # eq. (12)
-        if self.dp_filter is not None:
-            self.dp_filter.predict(tau, dt)  # (PO1)-(PO4) to the next step
+        dpf = self.dp_filter
+        if dpf is not None:
+            dpf.predict(tau, dt)  # (PO1)-(PO4) to the next step
         if k < self._trace_n:
             self._trace_row(k, alpha2, sig, rate, w_norm)
         self._nn_k = k
-        # the network at the observer's v-hat, for the next step (which computes it again
-        # if the DP filter's v-hat, corrected by its measurement, is used instead)
-        self._nn_ahead = self._nn_terms(self.observer.nu_hat)
+        if dpf is None or not dpf.p.feed_velocity:  # else v-hat waits for the measurement
+            self._nn_ahead = self._nn_terms(self.observer.nu_hat)  # the next step's network
 
     def _nn_terms(self, nu_hat: tuple[float, float, float]) -> tuple[Any, ...]:
         """(v-hat, S_v(v-hat), |W-hat|, the NN force) for a step at ``nu_hat``."""

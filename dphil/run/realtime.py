@@ -41,9 +41,10 @@ from dphil.canbus.port import BusPort
 from dphil.run.lockstep import delivers_in_send, pending_counter
 
 #: spin (busy-wait) the last this-many seconds before each deadline of the pacing loop: a
-#: tenth of a 10-ms step's core.  Measured on a 2-core Firecracker VM (bench/bench_hil.py
-#: --spin-ms 0.5,1,2,5, 30 s each): worst node p99 1.26 / 0.99 / 1.01 / 0.93 ms, max 3.5 / 2.3
-#: / 1.4 / 1.7 ms; past 1 ms the p99 is the work of stepping eight nodes after a wake-up
+#: tenth of a 10-ms step's core.  Measured on a 2-core EPYC VM (bench/bench_hil.py, 60 s): the
+#: worst node's p99 0.79 ms, with the plant stepped ahead and the controller's updates after
+#: the sends (1.48 ms before them); 30-s runs before them, spin 0.5 / 1 / 2 / 5 ms: p99 1.26 /
+#: 0.99 / 1.01 / 0.93 ms
 SPIN_S = 0.001
 #: SCHED_FIFO priority asked for the pacing thread (1..99; low: above every SCHED_OTHER task)
 FIFO_PRIORITY = 10
