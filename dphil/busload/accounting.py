@@ -118,14 +118,22 @@ class BusLoadMeter(can.Listener):
         self.listener_errors = 0
         self.listener_error_examples: list[str] = []
         #: frames the kernel dropped on the listening socket before the meter saw them (its
-        #: receive queue was full: dphil.canbus.rxqueue), set by whoever owns the socket
-        self.rx_dropped = 0
+        #: receive queue was full: dphil.canbus.rxqueue), set by whoever owns the socket with
+        #: :meth:`note_rx_dropped`; None: not counted (the kernel cannot say)
+        self.rx_dropped: int | None = None
+        self.rx_watched = False  # a kernel receive queue was watched (live on SocketCAN)
         self.sources: list[str] = []
         #: logs whose file header declares more than could be read (truncated or corrupt)
         self.incomplete_sources: list[str] = []
         self._lock = threading.RLock()  # a full buffer is flushed from inside add_message
 
     # --- input ----------------------------------------------------------------------------
+
+    def note_rx_dropped(self, frames: int | None) -> None:
+        """What the kernel dropped on the socket this meter listens on (None: it cannot say);
+        in the report as ``rx_dropped``, from then on."""
+        self.rx_watched = True
+        self.rx_dropped = None if frames is None else frames + (self.rx_dropped or 0)
 
     def add_classical(
         self,
@@ -338,7 +346,7 @@ class BusLoadMeter(can.Listener):
         }
         if state.late_frames:
             data["late_frames"] = state.late_frames
-        if self.rx_dropped:
+        if self.rx_watched:
             data["rx_dropped"] = self.rx_dropped
         report = BusLoadReport(cast(dict[str, Any], data), intervals)
         if fig.n:

@@ -79,10 +79,19 @@ def format_table(data: Mapping[str, Any]) -> str:
         f"error frames: {data['error_frames']}, bad lines: {data['bad_lines']}, "
         f"listener errors: {data['listener_errors']}"
     )
-    if data.get("rx_dropped"):
-        lines.append(f"DROPPED: {data['rx_dropped']} frames lost in the receive queue (the "
-                     "reader fell behind): not in any figure")
+    if "rx_dropped" in data:
+        lines.append(_rx_line(data["rx_dropped"]))
     return "\n".join(lines)
+
+
+def _rx_line(dropped: int | None) -> str:
+    """What the listening socket's receive queue lost (live on SocketCAN)."""
+    if dropped is None:
+        return "receive queue: drops not counted (this kernel cannot say)"
+    if dropped:
+        return (f"DROPPED: {dropped} frames lost in the receive queue (the reader fell "
+                "behind): not in any figure")
+    return "receive queue: no frame dropped"
 
 
 def to_json(data: Mapping[str, Any]) -> str:
@@ -367,8 +376,8 @@ def _head_html(d: Mapping[str, Any], title: str) -> list[str]:
         f"<br>{html.escape(d['fd_model'])}<br>Duration {d['duration_s']:.3f} s; peak load over "
         f"sliding windows of {', '.join(f'{w:g} s' for w in d['windows_s'])}.<br>"
         f"Error frames {d['error_frames']}, bad log lines {d['bad_lines']}"
-        + (f"; <b>{d['rx_dropped']} frames dropped by the kernel</b> (the receive queue was "
-           "full): not in any figure" if d.get("rx_dropped") else "") + ".</p>",
+        + (f"<br>{html.escape(_rx_line(d['rx_dropped']))}" if "rx_dropped" in d else "")
+        + ".</p>",
     ]
 
 

@@ -114,9 +114,9 @@ class ReportData(TypedDict):
     channels: list[ChannelRow]
     #: only when some frames came too far out of time order (live; a log is read again)
     late_frames: NotRequired[int]
-    #: only when the listening socket's receive queue overflowed (live): frames the kernel
-    #: dropped before the meter saw them, in none of the figures
-    rx_dropped: NotRequired[int]
+    #: only live on a kernel socket (SocketCAN): the frames the kernel dropped because its
+    #: receive queue was full, in none of the figures; None: the kernel cannot say
+    rx_dropped: NotRequired[int | None]
     timeline: NotRequired[Timeline]
 
 

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import errno
 import time
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Protocol, runtime_checkable
 
@@ -18,6 +18,7 @@ import can
 
 from dphil.canbus.codec import DecodeResult, FrameCodec
 from dphil.canbus.mapping import NotCarried
+from dphil.canbus.rxqueue import RxQueue
 from dphil.errors import BusError
 from dphil.protocol.messages import Message, SimAck, SimSync
 from dphil.protocol.node import Node
@@ -131,11 +132,18 @@ class PortStats:
     foreign: int = 0  # frames outside the accepted IDs (only if the bus does not filter)
     lateness_s: list[float] = field(default_factory=list)
     sent_by_id: dict[int, int] = field(default_factory=dict)
+    #: frames the kernel dropped on this port's socket (its receive queue full; SocketCAN
+    #: only, see dphil.canbus.rxqueue); None: it cannot say
+    rx_dropped: int | None = None
+    rx_watched: bool = False
 
     def to_dict(self) -> dict[str, Any]:
-        return {"sent": self.sent, "send_retries": self.send_retries,
-                "send_failed": self.send_failed, "error_frames": self.error_frames,
-                "sent_by_id": {f"0x{k:03X}": v for k, v in sorted(self.sent_by_id.items())}}
+        out = {"sent": self.sent, "send_retries": self.send_retries,
+               "send_failed": self.send_failed, "error_frames": self.error_frames,
+               "sent_by_id": {f"0x{k:03X}": v for k, v in sorted(self.sent_by_id.items())}}
+        if self.rx_watched:
+            out["rx_dropped"] = self.rx_dropped
+        return out
 
 
 class BusPort:
@@ -160,24 +168,38 @@ class BusPort:
         #: the pause between ENOBUFS retries; lockstep drivers set it to no pause (simulated
         #: time: the wall clock drains no queue, and ``--fault enobufs`` must not cost seconds)
         self.retry_pause: Callable[[float], None] = time.sleep
+        #: the socket's receive queue, if the bus has one (set by who opened the bus, before
+        #: any wrapper): its drops are read by :meth:`count_rx_drops`
+        self.rx: RxQueue | None = None
 
     def send(self, messages: Sequence[Message], timestamp: float) -> None:
-        """Encode and send; ENOBUFS is retried a bounded number of times, then counted."""
-        for frame in self.frames(messages, timestamp):
+        """Encode and send, one message after the other; ENOBUFS is retried a bounded number
+        of times, then counted."""
+        for frame in self._encoded(messages, timestamp):
             self.send_frame(frame)
 
     def frames(self, messages: Sequence[Message], timestamp: float) -> list[can.Message]:
         """The frames :meth:`send` would send for ``messages`` (through the outgoing gate,
         encoded with the next alive counters), not sent."""
+        return list(self._encoded(messages, timestamp))
+
+    def _encoded(self, messages: Sequence[Message], timestamp: float) -> Iterator[can.Message]:
         if self.outgoing is not None:
             messages = self.outgoing(timestamp, list(messages))
-        out = []
         for msg in messages:
             try:
-                out.append(self.codec.encode(msg, timestamp))
+                yield self.codec.encode(msg, timestamp)
             except NotCarried:  # a real bus through a mapping may lack e.g. this heartbeat
                 continue
-        return out
+
+    def count_rx_drops(self) -> int | None:
+        """Read what the kernel dropped on this port's socket into ``stats`` (call it before
+        the bus is shut down); the count, None if there is none."""
+        if self.rx is None:
+            return None
+        self.stats.rx_watched = True
+        self.stats.rx_dropped = self.rx.dropped()
+        return self.stats.rx_dropped
 
     def send_frame(self, frame: can.Message) -> bool:
         """Send one frame with bounded retry; False if it could not be sent."""

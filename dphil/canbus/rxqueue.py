@@ -3,17 +3,22 @@
 Each CAN socket has its own receive queue (``SO_RCVBUF``, by default about 212 kB, a few hundred
 frames).  When a reader falls behind and the queue is full, the kernel drops frames for that
 socket only, without a word to the reader: candump reports them with ``-d`` (``DROPCOUNT``).
-A listener that must see every frame (the bus monitor of a HIL run, ``dphil busload`` live)
-raises its queue as ``candump -r`` does and reads the kernel's drop counter of the socket
-(``SO_MEMINFO``, the same ``sk_drops`` that ``SO_RXQ_OVFL`` reports to candump), so that a
-frame lost there is counted and said, never silently missing from the log and the load.
+A listener that must see every frame (the bus monitor of a HIL run, ``dphil busload`` live, a
+role on a bus) raises its queue as ``candump -r`` does and reads the kernel's drop counter of
+the socket (``SO_MEMINFO``, the same ``sk_drops`` that ``SO_RXQ_OVFL`` reports to candump), so
+that a frame lost there is counted and said, never silently missing from a log or a figure.
+
+Not counted here: frames the kernel drops before any socket (a full per-CPU backlog,
+``netdev_max_backlog``; ``/proc/net/softnet_stat`` counts those for the whole machine).
 """
 
 from __future__ import annotations
 
 import logging
+import platform
 import socket
 import struct
+import sys
 from dataclasses import dataclass
 
 import can
@@ -23,7 +28,9 @@ log = logging.getLogger(__name__)
 #: What a listener asks for (as the tests' ``candump -r``): about 4000 classical frames.
 RCVBUF_BYTES = 4 * 1024 * 1024
 _SO_RCVBUFFORCE = getattr(socket, "SO_RCVBUFFORCE", 33)  # root (CAP_NET_ADMIN): past rmem_max
-_SO_MEMINFO = 55  # Linux >= 4.12: u32 sk_meminfo[SK_MEMINFO_VARS]
+#: SO_MEMINFO (Linux >= 4.12): u32 sk_meminfo[SK_MEMINFO_VARS]; 55 in asm-generic (x86, arm,
+#: powerpc, s390, mips, alpha), other values on parisc and sparc (not counted there)
+_SO_MEMINFO = 55
 _MEMINFO_VARS = 9
 _MEMINFO_DROPS = 8  # SK_MEMINFO_DROPS: sk_drops
 
@@ -33,42 +40,54 @@ class RxQueue:
     """A bus's kernel receive queue: its size and the frames dropped since :meth:`attach`."""
 
     sock: socket.socket
-    rcvbuf_bytes: int  # what the kernel granted (it doubles the request for its bookkeeping)
-    drops_at_start: int
+    #: what the kernel reports (SO_RCVBUF: twice the bytes of frames it holds, with overhead)
+    rcvbuf_bytes: int
+    #: sk_drops when attached; None where the kernel cannot say (then nothing is counted)
+    drops_at_start: int | None
 
     @classmethod
     def attach(cls, bus: can.BusABC, rcvbuf_bytes: int = RCVBUF_BYTES) -> RxQueue | None:
-        """Raise ``bus``'s receive queue to ``rcvbuf_bytes`` and start counting its drops;
-        None for a bus without a kernel socket (python-can virtual, inproc, hardware APIs)
-        or a kernel that cannot say."""
+        """Raise ``bus``'s receive queue to at least ``rcvbuf_bytes`` (never lower it) and
+        start counting its drops; None for a bus without a kernel socket (python-can virtual,
+        inproc, vendor APIs)."""
         sock = getattr(bus, "socket", None)
         if not isinstance(sock, socket.socket):
             return None
-        try:
-            sock.setsockopt(socket.SOL_SOCKET, _SO_RCVBUFFORCE, rcvbuf_bytes)
-        except OSError:  # not root: as far as net.core.rmem_max lets
+        if sock.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF) < 2 * rcvbuf_bytes:
             try:
-                sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, rcvbuf_bytes)
-            except OSError as exc:
-                log.warning("cannot raise the receive queue of %s: %s", bus.channel_info, exc)
+                sock.setsockopt(socket.SOL_SOCKET, _SO_RCVBUFFORCE, rcvbuf_bytes)
+            except OSError:  # not root: as far as net.core.rmem_max lets
+                try:
+                    sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, rcvbuf_bytes)
+                except OSError as exc:
+                    log.warning("cannot raise the receive queue of %s: %s", bus.channel_info,
+                                exc)
+        granted = sock.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF)
+        if granted < 2 * rcvbuf_bytes:  # the kernel reports twice what was set
+            log.warning("the receive queue of %s is %d kB, not the %d kB asked for (raise "
+                        "net.core.rmem_max, or run as root): a reader that falls behind loses "
+                        "frames sooner (they are counted)", bus.channel_info, granted // 2048,
+                        rcvbuf_bytes // 1024)
         drops = _drops(sock)
         if drops is None:
-            return None
-        granted = sock.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF)
-        if granted < rcvbuf_bytes:
-            log.info("receive queue of %s: %d kB (asked %d kB; raise net.core.rmem_max or run "
-                     "as root)", bus.channel_info, granted // 1024, rcvbuf_bytes // 1024)
+            log.warning("this kernel cannot say how many frames %s drops when its receive "
+                        "queue is full: such losses are not counted", bus.channel_info)
         return cls(sock, granted, drops)
 
-    def dropped(self) -> int:
-        """Frames the kernel dropped on this socket since it was attached (0 once the socket
-        is closed: read it before the bus is shut down)."""
+    def dropped(self) -> int | None:
+        """Frames the kernel dropped on this socket since it was attached; None if that cannot
+        be told (no counter, or the socket is closed: read it before the bus is shut down)."""
         now = _drops(self.sock)
-        return 0 if now is None else (now - self.drops_at_start) & 0xFFFFFFFF
+        if now is None or self.drops_at_start is None:
+            return None
+        return (now - self.drops_at_start) & 0xFFFFFFFF
 
 
 def _drops(sock: socket.socket) -> int | None:
     """The socket's kernel drop counter, or None where SO_MEMINFO is not available."""
+    if not sys.platform.startswith("linux") or platform.machine().startswith(("parisc",
+                                                                               "sparc")):
+        return None
     try:
         raw = sock.getsockopt(socket.SOL_SOCKET, _SO_MEMINFO, 4 * _MEMINFO_VARS)
     except OSError:

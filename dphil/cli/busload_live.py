@@ -73,13 +73,13 @@ def _measure(args: argparse.Namespace, bus: can.BusABC, info: BusInfo,
         measured, interrupted = time.monotonic() - t0, True
     finally:
         if rx is not None:
-            meter.rx_dropped = rx.dropped()
+            meter.note_rx_dropped(rx.dropped())
         bus.shutdown()
     report = meter.report()
     warn_late(report.data, meter.reorder_margin)
     if rx is not None and meter.rx_dropped:
         print(f"warning: the kernel dropped {meter.rx_dropped} frames on this socket (its "
-              f"receive queue of {rx.rcvbuf_bytes // 1024} kB was full): they are in no figure",
+              f"receive queue of {rx.rcvbuf_bytes // 2048} kB was full): they are in no figure",
               file=sys.stderr)
     if not (args.quiet or args.json == "-"):
         print(format_table(report.data))

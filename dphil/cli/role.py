@@ -153,6 +153,7 @@ def _with_faults(role: str, args: argparse.Namespace, sc: Any, bus: Any,
 def run_role(role: str, args: argparse.Namespace, arm_needed: bool = False) -> int:
     """Run ``role`` on the bus given by ``args`` until the scenario's duration is over."""
     from dphil.canbus.port import BusPort
+    from dphil.canbus.rxqueue import RxQueue
     from dphil.nodes.safety import CommandGate, GatedController, reaches_hardware
     from dphil.run.roles import accepted_ids, make_node
 
@@ -182,6 +183,7 @@ def run_role(role: str, args: argparse.Namespace, arm_needed: bool = False) -> i
         return EXIT_ERROR
     # always say which bus was opened: python-can may have taken it from the environment
     print(f"dphil {role}: opened {info.describe()}", file=sys.stderr, flush=True)
+    rx = RxQueue.attach(bus)  # SocketCAN: a large queue, its drops counted
     hw = reaches_hardware(info.interface, info.channel)
     refusal = _refusal_on_hardware(args, sc, info) if hw else None
     if refusal is not None:
@@ -200,6 +202,7 @@ def run_role(role: str, args: argparse.Namespace, arm_needed: bool = False) -> i
             clock_fn = time.time if args.mode == "realtime" else None  # frame stamps
             node = GatedController(node, gate, sc.run.dt_s, clock_fn)  # type: ignore[assignment]
     port = BusPort(node, bus, codec, accept, outgoing=gate.filter if gate else None)
+    port.rx = rx
     commanding = hw and armed and gate is not None  # the controller, transmitting
     return _run_and_stop(role, args, sc, node, port, bus, info, gate, commanding, say)
 
@@ -252,6 +255,9 @@ def _run_and_stop(role: str, args: argparse.Namespace, sc: Any, node: Any, port:
         if commanding and started and gate is not None:
             _zero_pitch(port, gate, args, n * dt, say)
         port.release_held()
+        if port.count_rx_drops():
+            print(f"dphil {role}: warning: the kernel dropped {port.stats.rx_dropped} received "
+                  "frames (this socket's receive queue was full)", file=sys.stderr)
         bus.shutdown()
     try:  # the rows a node still holds, also after a stop
         node.finish(n)

@@ -87,6 +87,7 @@ def run_hil(sc: Scenario, opts: HilOptions, out: Path | None = None,
         wall = time.perf_counter() - t0
     finally:
         for p in ports:
+            p.count_rx_drops()
             p.bus.shutdown()
         if rx is not None:
             monitor.note_dropped(rx.dropped(), rx.rcvbuf_bytes)
@@ -141,11 +142,13 @@ def _node_ports(sc: Scenario, opts: HilOptions, channel: str, seed: int | None,
         node = make_node(role, sc, opts.trigger, opts.period_s, seed)
         accept = accepted_ids(role, codec)
         bus, _ = _open(opts, channel, id_filters(accept))
+        rx = RxQueue.attach(bus)  # SocketCAN: a large queue, its drops counted
         if sc.faults.active:  # the monitor's socket stays clean: it sees the wire
             bus = wrap_bus(bus, role, sc.faults.specs, sc.faults.seed_for(run_seed),
                            clock, codec=codec, track_sent=opts.mode == "lockstep",
                            error_frames=_error_frames(opts.interface))
         ports.append(BusPort(node, bus, codec, accept))
+        ports[-1].rx = rx
     for p in ports:
         p.node.start(sc.run.n_steps)
 

@@ -109,7 +109,7 @@ class HilResult:
                                     frames=r["frames"], bits=r["bits"], load_pct=r["load_pct"])
                          for r in b["ids"]],
         }
-        if b.get("rx_dropped"):  # frames the monitor's socket lost: in no figure above
+        if "rx_dropped" in b:  # what the monitor's socket lost (SocketCAN): in no figure above
             s["busload"]["rx_dropped"] = b["rx_dropped"]
         s["nodes"] = self.nodes
         if self.realtime is not None:

@@ -70,14 +70,15 @@ class Monitor(can.Listener):
         if self.writer is not None:
             self.writer.on_message_received(msg)
 
-    def note_dropped(self, frames: int, rcvbuf_bytes: int) -> None:
-        """Frames the kernel dropped on the monitor's socket (dphil.canbus.rxqueue): bus.log
-        and every bus-load figure miss them, so they are counted in the report and said."""
+    def note_dropped(self, frames: int | None, rcvbuf_bytes: int) -> None:
+        """Frames the kernel dropped on the monitor's socket (dphil.canbus.rxqueue; None: it
+        cannot say): bus.log and every bus-load figure miss them, so they are counted in the
+        report and said."""
+        self.meter.note_rx_dropped(frames)
         if frames:
-            self.meter.rx_dropped += frames
             log.warning("the bus monitor's socket dropped %d frames (its receive queue of %d kB "
                         "was full): bus.log and the bus-load figures miss them", frames,
-                        rcvbuf_bytes // 1024)
+                        rcvbuf_bytes // 2048)
 
     def on_error(self, exc: Exception) -> None:  # never let the notifier thread die
         self.meter.on_error(exc)

@@ -329,7 +329,7 @@ def _paced_steps(ports: Sequence[BusPort], n_steps: int, dt_s: float, t0_monoton
             monitor.drain()
         if progress is not None and k % every == 0:
             progress(k, n_steps, sum(p.stats.sent for p in ports))
-        if ahead is not None and k + 1 < n_steps:
+        if ahead is not None and k + 1 < n_steps and not (stop is not None and stop.is_set()):
             held = ahead(k + 1)
         collector.between_steps(due + dt_s)
     return True
@@ -344,12 +344,16 @@ def _ahead(ports: Sequence[BusPort]) -> Callable[[int], list[can.Message]] | Non
     bus that delivers within send() (inproc) they have all arrived once step k - 1 is done:
     computing it then gives exactly the step it would compute at its instant, and its frames
     still leave at the instant (only its lateness loses the step's work).  Not with a fault
-    wrapper on that node (what it lets through depends on when it is asked) nor on a kernel
-    bus (frames of step k - 1 may still be on their way)."""
+    wrapper on that node (what it lets through depends on when it is asked), an outgoing gate
+    (it works on the time of the send) nor on a kernel bus (frames of step k - 1 may still be
+    on their way).  A run stopped early (``stop``, Ctrl-C) may leave that node one step
+    ahead of what was sent: :func:`dphil.run.hil.run_hil` cuts its results to the steps
+    done."""
     if not ports:
         return None
     first = ports[0]
-    if first.faults is not None or not delivers_in_send(first.bus):
+    if first.faults is not None or first.outgoing is not None or not delivers_in_send(
+            first.bus):
         return None
     pending = pending_counter(first.bus)
 

@@ -103,8 +103,9 @@ class BusLoadSummary(TypedDict):
     operational: BusTotals
     sim_only: BusTotals
     channels: list[BusChannel]
-    #: only when the monitor's socket lost frames (its receive queue was full): in no figure
-    rx_dropped: NotRequired[int]
+    #: SocketCAN only: frames the monitor's socket lost (its receive queue was full), in no
+    #: figure; None: the kernel cannot say
+    rx_dropped: NotRequired[int | None]
 
 
 class BusDescription(TypedDict):

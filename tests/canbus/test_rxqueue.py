@@ -47,7 +47,7 @@ def test_every_datagram_is_received_or_counted_dropped(udp_pair: Any) -> None:
     assert received + queue.dropped() == 2000  # ... and nothing went missing uncounted
 
 
-def test_the_queue_is_raised(udp_pair: Any) -> None:
+def test_the_queue_is_raised_never_lowered(udp_pair: Any) -> None:
     rx_sock, _ = udp_pair
     before = rx_sock.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF)
     queue = RxQueue.attach(SimpleNamespace(socket=rx_sock, channel_info="udp"), 1 << 20)
@@ -55,6 +55,27 @@ def test_the_queue_is_raised(udp_pair: Any) -> None:
     assert queue.rcvbuf_bytes == rx_sock.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF)
     # root raises it past rmem_max; otherwise at least it does not shrink
     assert queue.rcvbuf_bytes >= before
+    big = queue.rcvbuf_bytes
+    assert RxQueue.attach(SimpleNamespace(socket=rx_sock, channel_info="udp"), 4096) is not None
+    assert rx_sock.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF) == big  # not lowered
+
+
+def test_a_kernel_that_cannot_count_is_said(udp_pair: Any, monkeypatch: Any,
+                                            caplog: Any) -> None:
+    from dphil.canbus import rxqueue
+
+    monkeypatch.setattr(rxqueue, "_drops", lambda sock: None)
+    queue = RxQueue.attach(SimpleNamespace(socket=udp_pair[0], channel_info="udp"))
+    assert queue is not None and queue.dropped() is None
+    assert "cannot say how many frames" in caplog.text
+
+
+def test_a_closed_socket_cannot_tell(udp_pair: Any) -> None:
+    rx_sock, _ = udp_pair
+    queue = RxQueue.attach(SimpleNamespace(socket=rx_sock, channel_info="udp"), 4096)
+    assert queue is not None
+    rx_sock.close()
+    assert queue.dropped() is None
 
 
 def test_a_bus_without_a_kernel_socket_has_no_queue() -> None:

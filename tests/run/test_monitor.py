@@ -23,19 +23,26 @@ def test_dropped_frames_are_in_the_report_table_html_and_summary() -> None:
     rep = mon.meter.report()
     assert rep.data["rx_dropped"] == 7
     assert "DROPPED: 7 frames" in format_table(rep.data)
-    assert "7 frames dropped by the kernel" in render_html(rep, title="t")
+    assert "DROPPED: 7 frames" in render_html(rep, title="t")
     json.dumps(rep.data, allow_nan=False)
 
 
-def test_no_drops_no_key() -> None:
+@pytest.mark.parametrize(("dropped", "shown"), [
+    (0, "receive queue: no frame dropped"),
+    (None, "receive queue: drops not counted (this kernel cannot say)")])
+def test_no_drops_and_drops_not_counted_are_told_apart(dropped, shown) -> None:
     mon = Monitor(None, "vcan0", 250_000, "exact")
-    mon.note_dropped(0, 4 << 20)
-    assert "rx_dropped" not in mon.meter.report().data
+    assert "rx_dropped" not in mon.meter.report().data  # no kernel queue watched: no key
+    mon.note_dropped(dropped, 4 << 20)
+    data = mon.meter.report().data
+    assert "rx_dropped" in data and data["rx_dropped"] == dropped
+    assert shown in format_table(data)
+    assert json.loads(json.dumps(data, allow_nan=False))["rx_dropped"] == dropped
 
 
 def test_hil_summary_carries_the_monitors_drops(monkeypatch: pytest.MonkeyPatch) -> None:
     class Counted:
-        rcvbuf_bytes = 4 << 20
+        rcvbuf_bytes = 8 << 20
 
         def dropped(self) -> int:
             return 3
@@ -43,4 +50,13 @@ def test_hil_summary_carries_the_monitors_drops(monkeypatch: pytest.MonkeyPatch)
     monkeypatch.setattr(RxQueue, "attach", classmethod(lambda cls, bus, *a: Counted()))
     sc = load_scenario("paper", ["run.duration_s=0.05"])
     res = run_hil(sc, HilOptions())
-    assert res.summary()["busload"]["rx_dropped"] == 3
+    s = res.summary()
+    assert s["busload"]["rx_dropped"] == 3
+    assert all(node["port"]["rx_dropped"] == 3 for node in s["nodes"].values())
+
+
+def test_no_kernel_queue_no_key() -> None:
+    res = run_hil(load_scenario("paper", ["run.duration_s=0.05"]), HilOptions())
+    s = res.summary()
+    assert "rx_dropped" not in s["busload"]
+    assert all("rx_dropped" not in node["port"] for node in s["nodes"].values())

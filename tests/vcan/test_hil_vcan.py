@@ -40,7 +40,8 @@ def test_multiprocess_lockstep_equals_simulation(artefact_dir: Path) -> None:
     with canutils.start_candump(artefact_dir / "candump.log") as dump:
         hil = run_hil(sc, opts(processes=True), artefact_dir / "hil")
         theirs = dump.stop()
-    assert hil.busload.get("rx_dropped", 0) == 0, "the monitor's socket dropped frames"
+    assert hil.busload["rx_dropped"] == 0, "the monitor's socket dropped frames (or cannot say)"
+    assert all(n["port"]["rx_dropped"] == 0 for n in hil.nodes.values()), hil.nodes
     tap = FrameTap(artefact_dir / "sim.log", sc.run.dt_s)
     sim = simulate(sc, "self", tap=tap)
     tap.close()
