@@ -1,4 +1,5 @@
-"""Bus-load reports: terminal table, JSON, self-contained HTML with plots, and run comparison.
+"""Bus-load reports: terminal table, JSON, self-contained HTML with plots, and the comparison
+of two runs (computed in :mod:`dphil.busload.comparison`).
 
 Why: the figures of :mod:`dphil.busload.meter` are read by people (table, HTML with load per
 channel, load over time and inter-arrival histograms) and by scripts (JSON); comparing a
@@ -38,12 +39,6 @@ def _r(value: float | None) -> str:
     if value is None:
         return "-"
     return f"{value:.3g}" if value < 1000 else f"{value:,.0f}"
-
-
-def _ratio(a: float | None, b: float | None) -> float | None:
-    if a is None or b is None or b == 0:
-        return None
-    return a / b
 
 
 def format_table(data: Mapping[str, Any]) -> str:
@@ -94,51 +89,14 @@ def _rx_line(dropped: int | None) -> str:
     return "receive queue: no frame dropped"
 
 
+def _bold_if(flag: bool, text: str) -> str:
+    return f"<b style='color:#b00'>{text}</b>" if flag else text
+
+
 def to_json(data: Mapping[str, Any]) -> str:
     """The report as JSON text: ``json.dumps(data, indent=2, allow_nan=False)``, written a
     column at a time (:mod:`dphil.busload.jsonout`)."""
     return jsonout.dumps(data)
-
-
-def _comparison_row(
-    name: str, fa: int, fb: int, la: float | None, lb: float | None
-) -> ComparisonRow:
-    return {
-        "channel": name,
-        "frames_a": fa,
-        "frames_b": fb,
-        "frames_ratio": _ratio(fa, fb),
-        "load_pct_a": la,
-        "load_pct_b": lb,
-        "load_ratio": _ratio(la, lb),
-    }
-
-
-def compare(a: Mapping[str, Any], b: Mapping[str, Any]) -> list[ComparisonRow]:
-    """Per channel, frames and load of run A and run B side by side with the ratio A / B."""
-    ca = {c["channel"]: c for c in a["channels"]}
-    cb = {c["channel"]: c for c in b["channels"]}
-    order = [c["channel"] for c in a["channels"]] + [
-        c["channel"] for c in b["channels"] if c["channel"] not in ca
-    ]
-    rows = []
-    for name in order:
-        x, y = ca.get(name), cb.get(name)
-        rows.append(
-            _comparison_row(
-                name,
-                x["frames"] if x else 0,
-                y["frames"] if y else 0,
-                x["load_pct"] if x else 0.0,
-                y["load_pct"] if y else 0.0,
-            )
-        )
-    for key in ("total", "operational"):
-        ta, tb = a[key], b[key]
-        rows.append(
-            _comparison_row(f"[{key}]", ta["frames"], tb["frames"], ta["load_pct"], tb["load_pct"])
-        )
-    return rows
 
 
 def format_comparison(rows: Sequence[ComparisonRow], label_a: str, label_b: str) -> str:
@@ -376,7 +334,8 @@ def _head_html(d: Mapping[str, Any], title: str) -> list[str]:
         f"<br>{html.escape(d['fd_model'])}<br>Duration {d['duration_s']:.3f} s; peak load over "
         f"sliding windows of {', '.join(f'{w:g} s' for w in d['windows_s'])}.<br>"
         f"Error frames {d['error_frames']}, bad log lines {d['bad_lines']}"
-        + (f"<br>{html.escape(_rx_line(d['rx_dropped']))}" if "rx_dropped" in d else "")
+        + (f"<br>{_bold_if(bool(d['rx_dropped']), html.escape(_rx_line(d['rx_dropped'])))}"
+           if "rx_dropped" in d else "")
         + ".</p>",
     ]
 

@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from dphil.busload.comparison import compare
 from dphil.busload.meter import (
     DEFAULT_BITRATE,
     DEFAULT_WINDOWS,
@@ -18,7 +19,7 @@ from dphil.busload.meter import (
     Names,
     analyse_log,
 )
-from dphil.busload.report import compare, format_comparison, format_table, write_html
+from dphil.busload.report import format_comparison, format_table, write_html
 from dphil.canbus.framebits import Stuffing
 from dphil.cli.busload_output import warn_late, write_json_report
 from dphil.resources import dbc_path
