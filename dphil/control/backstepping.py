@@ -43,7 +43,8 @@ class ControllerParams:
                 "every value must be >= 0 (a negative gain destabilises the law)")
         require(self, ("lambda0", "max_speed_mps"), lambda x: x >= 0.0,
                 "must be >= 0 (max_speed_mps: 0 = no limit)")
-        require(self, "lambda_v_ref_mps", lambda x: x > 0.0, "must be > 0 m/s (divides)")
+        require(self, "lambda_v_ref_mps", lambda x: 0.0 < x <= 1e3,
+                "must be in (0, 1000] m/s (a ship's velocity scale; it divides)")
 
     def euler_step_limit(self) -> tuple[float, str]:
         """The step (s) at and above which the explicit Euler step of the lambda-hat law (33)
