@@ -130,10 +130,11 @@ class BusLoadMeter(can.Listener):
     # --- input ----------------------------------------------------------------------------
 
     def note_rx_dropped(self, frames: int | None) -> None:
-        """What the kernel dropped on the socket this meter listens on (None: it cannot say);
-        in the report as ``rx_dropped``, from then on."""
+        """How many frames the kernel has dropped so far on the socket this meter listens on
+        (None: it cannot say, and then it never can); in the report as ``rx_dropped``."""
+        unknown = frames is None or (self.rx_watched and self.rx_dropped is None)
         self.rx_watched = True
-        self.rx_dropped = None if frames is None else frames + (self.rx_dropped or 0)
+        self.rx_dropped = None if unknown else frames
 
     def add_classical(
         self,

@@ -333,10 +333,9 @@ def _head_html(d: Mapping[str, Any], title: str) -> list[str]:
         f"Nominal bitrate {d['bitrate']:.0f} bit/s; stuffing: {html.escape(d['stuffing_model'])}"
         f"<br>{html.escape(d['fd_model'])}<br>Duration {d['duration_s']:.3f} s; peak load over "
         f"sliding windows of {', '.join(f'{w:g} s' for w in d['windows_s'])}.<br>"
-        f"Error frames {d['error_frames']}, bad log lines {d['bad_lines']}"
-        + (f"<br>{_bold_if(bool(d['rx_dropped']), html.escape(_rx_line(d['rx_dropped'])))}"
-           if "rx_dropped" in d else "")
-        + ".</p>",
+        f"Error frames {d['error_frames']}, bad log lines {d['bad_lines']}."
+        + (f"<br>{_bold_if(bool(d['rx_dropped']), html.escape(_rx_line(d['rx_dropped'])))}."
+           if "rx_dropped" in d else "") + "</p>",
     ]
 
 

@@ -46,32 +46,33 @@ class RxQueue:
     drops_at_start: int | None
 
     @classmethod
-    def attach(cls, bus: can.BusABC, rcvbuf_bytes: int = RCVBUF_BYTES) -> RxQueue | None:
+    def attach(cls, bus: can.BusABC, rcvbuf_bytes: int = RCVBUF_BYTES, *, name: str = "",
+               sees_all: bool = False) -> RxQueue | None:
         """Raise ``bus``'s receive queue to at least ``rcvbuf_bytes`` (never lower it) and
         start counting its drops; None for a bus without a kernel socket (python-can virtual,
-        inproc, vendor APIs)."""
+        inproc, vendor APIs).  ``name`` says whose socket it is in messages; a listener that
+        must see every frame (``sees_all``: a monitor, bus load) warns, once per process,
+        when its queue stays smaller than asked (others say so at INFO)."""
         sock = getattr(bus, "socket", None)
         if not isinstance(sock, socket.socket):
             return None
-        if sock.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF) < 2 * rcvbuf_bytes:
-            try:
-                sock.setsockopt(socket.SOL_SOCKET, _SO_RCVBUFFORCE, rcvbuf_bytes)
-            except OSError:  # not root: as far as net.core.rmem_max lets
-                try:
-                    sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, rcvbuf_bytes)
-                except OSError as exc:
-                    log.warning("cannot raise the receive queue of %s: %s", bus.channel_info,
-                                exc)
+        who = f"{name} socket on {bus.channel_info}" if name else str(bus.channel_info)
+        current = sock.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF)
+        if current < 2 * rcvbuf_bytes:  # the kernel reports twice what was set
+            _raise(sock, current, rcvbuf_bytes, who)
         granted = sock.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF)
-        if granted < 2 * rcvbuf_bytes:  # the kernel reports twice what was set
-            log.warning("the receive queue of %s is %d kB, not the %d kB asked for (raise "
-                        "net.core.rmem_max, or run as root): a reader that falls behind loses "
-                        "frames sooner (they are counted)", bus.channel_info, granted // 2048,
-                        rcvbuf_bytes // 1024)
+        if granted < 2 * rcvbuf_bytes:
+            level = logging.WARNING if sees_all and not _warned else logging.INFO
+            if level == logging.WARNING:
+                _warned.append(who)
+            log.log(level, "the receive queue of the %s is %d kB, not the %d kB asked for "
+                    "(raise net.core.rmem_max, or run as root): a reader that falls behind "
+                    "loses frames sooner (they are counted)", who, granted // 2048,
+                    rcvbuf_bytes // 1024)
         drops = _drops(sock)
         if drops is None:
-            log.warning("this kernel cannot say how many frames %s drops when its receive "
-                        "queue is full: such losses are not counted", bus.channel_info)
+            log.warning("this kernel cannot say how many frames the %s drops when its "
+                        "receive queue is full: such losses are not counted", who)
         return cls(sock, granted, drops)
 
     def dropped(self) -> int | None:
@@ -81,6 +82,35 @@ class RxQueue:
         if now is None or self.drops_at_start is None:
             return None
         return (now - self.drops_at_start) & 0xFFFFFFFF
+
+
+_warned: list[str] = []  # the capped queue a monitor was warned about (once per process)
+
+
+def _raise(sock: socket.socket, current: int, rcvbuf_bytes: int, who: str) -> None:
+    """SO_RCVBUFFORCE (root), else SO_RCVBUF as far as net.core.rmem_max lets, unless that
+    would leave the queue smaller than it is."""
+    try:
+        sock.setsockopt(socket.SOL_SOCKET, _SO_RCVBUFFORCE, rcvbuf_bytes)
+        return
+    except OSError:
+        pass
+    cap = _rmem_max()
+    if cap is not None and current >= 2 * min(rcvbuf_bytes, cap):
+        return  # already as large as SO_RCVBUF could make it: do not shrink it
+    try:
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, rcvbuf_bytes)
+    except OSError as exc:
+        log.warning("cannot raise the receive queue of the %s: %s", who, exc)
+
+
+def _rmem_max() -> int | None:
+    """net.core.rmem_max (the most SO_RCVBUF may set without privileges), None if unknown."""
+    try:
+        with open("/proc/sys/net/core/rmem_max", encoding="ascii") as fh:
+            return int(fh.read().strip())
+    except (OSError, ValueError):
+        return None
 
 
 def _drops(sock: socket.socket) -> int | None:

@@ -53,13 +53,16 @@ def run_live(args: argparse.Namespace) -> int:
 def _measure(args: argparse.Namespace, bus: can.BusABC, info: BusInfo,
              meter: BusLoadMeter) -> int:
     """Measure, then report and write; the bus is shut down whatever happens."""
-    rx = RxQueue.attach(bus)  # as candump -r / -d: a large queue, and its drops counted
+    # as candump -r / -d: a large queue, and its drops counted
+    rx = RxQueue.attach(bus, name="bus-load", sees_all=True)
     live = sys.stdout.isatty() and not (args.quiet or args.json == "-")
     print(f"dphil busload: measuring {info.describe()} (listening only"
           f"{f', {args.duration:g} s' if args.duration else ', Ctrl-C to stop'})",
           file=sys.stderr)
 
     def refresh(elapsed_s: float) -> None:
+        if rx is not None:  # the drops so far, in the table too
+            meter.note_rx_dropped(rx.dropped())
         if live:  # the table in place, about once a second
             sys.stdout.write("\x1b[H\x1b[2J" + format_table(meter.report().data) +
                              f"\n{elapsed_s:.0f} s\n")
@@ -79,8 +82,8 @@ def _measure(args: argparse.Namespace, bus: can.BusABC, info: BusInfo,
     warn_late(report.data, meter.reorder_margin)
     if rx is not None and meter.rx_dropped:
         print(f"warning: the kernel dropped {meter.rx_dropped} frames on this socket (its "
-              f"receive queue of {rx.rcvbuf_bytes // 2048} kB was full): they are in no figure",
-              file=sys.stderr)
+              f"receive queue of {rx.rcvbuf_bytes // 2048} kB was full): they are in no figure"
+              + (f" and not in {args.record}" if args.record else ""), file=sys.stderr)
     if not (args.quiet or args.json == "-"):
         print(format_table(report.data))
     print(f"dphil busload: {meter.frames} frames in {measured:.1f} s on {info.describe()}"

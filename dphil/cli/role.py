@@ -183,12 +183,12 @@ def run_role(role: str, args: argparse.Namespace, arm_needed: bool = False) -> i
         return EXIT_ERROR
     # always say which bus was opened: python-can may have taken it from the environment
     print(f"dphil {role}: opened {info.describe()}", file=sys.stderr, flush=True)
-    rx = RxQueue.attach(bus)  # SocketCAN: a large queue, its drops counted
     hw = reaches_hardware(info.interface, info.channel)
     refusal = _refusal_on_hardware(args, sc, info) if hw else None
     if refusal is not None:
         bus.shutdown()
         return _usage(role, refusal)
+    rx = RxQueue.attach(bus, name=role)  # SocketCAN: a large queue, its drops counted
     bus, armed = _arm(role, args, bus, info, hw, say)
     if sc.faults.active:  # the scenario's faults act on what this node sends (and a cut)
         bus = _with_faults(role, args, sc, bus, codec)

@@ -43,8 +43,9 @@ class ControllerParams:
                 "every value must be >= 0 (a negative gain destabilises the law)")
         require(self, ("lambda0", "max_speed_mps"), lambda x: x >= 0.0,
                 "must be >= 0 (max_speed_mps: 0 = no limit)")
-        require(self, "lambda_v_ref_mps", lambda x: 0.0 < x <= 1e3,
-                "must be in (0, 1000] m/s (a ship's velocity scale; it divides)")
+        require(self, "lambda_v_ref_mps", lambda x: 1e-6 <= x <= 1e3,
+                "must be in [1e-06, 1000] m/s (a ship's velocity scale; it divides)")
+        require(self, "k_c_per_s2", lambda x: x <= 1e6, "must be <= 1e6 1/s^2")
 
     def euler_step_limit(self) -> tuple[float, str]:
         """The step (s) at and above which the explicit Euler step of the lambda-hat law (33)

@@ -45,10 +45,12 @@ class ObserverParams:
         require(self, "nodes", lambda n: 1 <= n <= MAX_NODES,
                 f"must be an integer in [1, {MAX_NODES}] (the paper uses 25; every step "
                 "evaluates all of them)")
-        require(self, ("u_range_mps", "v_range_mps", "r_range_rad_s"), lambda x: x >= 0.0,
-                "must be >= 0 (centres are spaced in [-range, range])")
-        require(self, "width", lambda x: x >= MIN_WIDTH,
-                f"must be >= {MIN_WIDTH:g} (varsigma of eq. (11), divides; the paper uses 3)")
+        require(self, ("u_range_mps", "v_range_mps", "r_range_rad_s"),
+                lambda x: 0.0 <= x <= 1e3,
+                "must be in [0, 1000] (centres are spaced in [-range, range])")
+        require(self, "width", lambda x: MIN_WIDTH <= x <= 1e6,
+                f"must be in [{MIN_WIDTH:g}, 1e6] (varsigma of eq. (11), divides; the paper "
+                "uses 3)")
         require(self, ("gamma_w", "sigma_w", "nn_accel_scale"), lambda x: 0.0 <= x <= 1e6,
                 "must be in [0, 1e6] (the paper: gamma_w 0.12, sigma_w 1.7; larger values "
                 "overflow the NN weights)")

@@ -70,8 +70,10 @@ class WaveDriftParams:
 
     def __post_init__(self) -> None:
         require(self, "draft_m", lambda x: x > 0.0, "must be > 0 m")
-        require(self, ("beam_m", "waterline_length_m"), lambda x: x > 0.0,
-                "dimensions must be > 0 m")
+        require(self, ("beam_m", "waterline_length_m"), lambda x: 0.0 < x <= 1e3,
+                "dimensions must be in (0, 1000] m (the longest ship built: 458 m)")
+        require(self, "yaw_coefficient", lambda x: abs(x) <= 10.0,
+                "must be in [-10, 10] (the lever arm as a share of the waterline length)")
         require(self, "bow_reflection_factor", lambda x: x >= 0.0, "must be >= 0")
 
 
@@ -109,9 +111,10 @@ class WaveParams:
         if self.tp_s is not None:
             require(self, "tp_s", lambda x: x >= 0.0,
                     "must be 0 (or absent: the NORSOK Tp from hs_m) or > 0 s")
-        require(self, "gamma", lambda x: x >= 1.0, "must be >= 1")
+        require(self, "gamma", lambda x: 1.0 <= x <= 20.0,
+                "must be in [1, 20] (JONSWAP's peak enhancement; 3.3 is the mean)")
         require(self, "n_components", lambda n: 1 <= n <= MAX_COMPONENTS, COMPONENTS_ALLOWED)
-        require(self, "omega_max_radps", lambda x: x > 0.0, "must be > 0 rad/s")
+        require(self, "omega_max_radps", lambda x: 0.0 < x <= 100.0, "must be in (0, 100] rad/s")
         require(self, "omega_min_radps", lambda x: 0.0 < x < self.omega_max_radps,
                 f"need 0 < omega_min_radps < omega_max_radps = {self.omega_max_radps!r} rad/s")
         require(self, "water_density_kgpm3", lambda x: x > 0.0, "must be > 0 kg/m^3")

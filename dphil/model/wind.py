@@ -59,6 +59,16 @@ class BlendermannCoefficients:
     yaw_slope_per_rad: float = 0.18
     """Slope of the centre-of-pressure shift, C_N = [s_L/L_oa - 0.18 (|gamma| - pi/2)] C_Y."""
 
+    def __post_init__(self) -> None:
+        # CD_t divides, and with 0 <= delta <= 1 the denominator stays >= 1/2 (Blendermann's
+        # ships have CD_t 0.45-1.0, CD_l,AF 0.4-1.0, delta 0.4-0.8)
+        require(self, "cd_t", lambda x: 0.0 < x <= 10.0, "must be in (0, 10] (it divides)")
+        require(self, ("cd_l_af_bow", "cd_l_af_stern"), lambda x: 0.0 <= x <= 10.0,
+                "must be in [0, 10]")
+        require(self, "delta", lambda x: 0.0 <= x <= 1.0,
+                "must be in [0, 1] (keeps the denominator of the loads above 1/2)")
+        require(self, "yaw_slope_per_rad", lambda x: abs(x) <= 10.0, "must be in [-10, 10]")
+
 
 @dataclass(frozen=True)
 class WindParams:
@@ -96,16 +106,21 @@ class WindParams:
     """If False the wind speed is the constant mean (random numbers are still drawn)."""
 
     def __post_init__(self) -> None:
-        require(self, "mean_speed_mps", lambda x: x >= 0.0, "must be >= 0 m/s")
-        require(self, "reference_height_m", lambda x: x > 0.0, "must be > 0 m")
+        require(self, "mean_speed_mps", lambda x: x == 0.0 or 0.01 <= x <= 100.0,
+                "must be 0 (no wind) or in [0.01, 100] m/s (the strongest gust measured: "
+                "113 m/s)")
+        require(self, "reference_height_m", lambda x: 0.1 <= x <= 1e3, "must be in [0.1, 1000] m")
         require(self, "n_components", lambda n: 1 <= n <= MAX_COMPONENTS, COMPONENTS_ALLOWED)
-        require(self, "f_max_hz", lambda x: x > 0.0, "must be > 0 Hz")
+        require(self, "f_max_hz", lambda x: 0.0 < x <= 100.0, "must be in (0, 100] Hz")
         require(self, "f_min_hz", lambda x: 0.0 < x < self.f_max_hz,
                 f"need 0 < f_min_hz < f_max_hz = {self.f_max_hz!r} Hz")
         require(self, "air_density_kgpm3", lambda x: x > 0.0, "must be > 0 kg/m^3")
         require(self, ("frontal_area_m2", "lateral_area_m2"), lambda x: x > 0.0,
                 "areas must be > 0 m^2")
-        require(self, "length_overall_m", lambda x: x > 0.0, "must be > 0 m")
+        require(self, "length_overall_m", lambda x: 1.0 <= x <= 1e3,
+                "must be in [1, 1000] m (the longest ship built: 458 m)")
+        require(self, "lateral_centroid_x_m", lambda x: abs(x) <= 1e3,
+                "must be in [-1000, 1000] m (ahead of midships)")
 
 
 def norsok_wind_spectrum(f_hz: np.ndarray | float, u10_mps: float, z_m: float = 10.0) -> np.ndarray:

@@ -32,7 +32,14 @@ from dphil.canbus.rxqueue import RxQueue
 from dphil.errors import SafetyError, UsageError
 from dphil.nodes.controller import ControllerNode
 from dphil.nodes.plant import PlantNode
-from dphil.run.hilresult import HilOptions, HilResult, Mode, fault_summary, reconcile
+from dphil.run.hilresult import (
+    HilOptions,
+    HilResult,
+    Mode,
+    fault_summary,
+    reconcile,
+    warn_node_drops,
+)
 from dphil.run.lockstep import run_inprocess
 from dphil.run.monitor import Monitor, _MonitorPort, frames_from_log
 from dphil.run.realtime import lateness_stats, pacing, run_paced
@@ -72,7 +79,7 @@ def run_hil(sc: Scenario, opts: HilOptions, out: Path | None = None,
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
     mon_bus, info = _open(opts, channel, None)
-    rx = RxQueue.attach(mon_bus)
+    rx = RxQueue.attach(mon_bus, name="bus monitor", sees_all=True)
     log_path = out / log_name(opts.log_format) if out else None
     monitor = Monitor(log_path, channel, opts.bitrate, opts.stuffing,
                       dt if opts.mode == "lockstep" else None)
@@ -99,6 +106,7 @@ def run_hil(sc: Scenario, opts: HilOptions, out: Path | None = None,
         if res.n_steps == 0:  # stopped before the first step was done: nothing to report
             raise KeyboardInterrupt
     nodes = {p.node.name: _node_report(p, opts.mode) for p in ports}
+    warn_node_drops(nodes)
     faults = {p.node.name: p.bus.report() for p in ports if isinstance(p.bus, FaultyBus)}
     return HilResult(res, monitor.meter.report().data, info, nodes, monitor.meter, faults,
                      scheduling, interrupted)
@@ -142,7 +150,7 @@ def _node_ports(sc: Scenario, opts: HilOptions, channel: str, seed: int | None,
         node = make_node(role, sc, opts.trigger, opts.period_s, seed)
         accept = accepted_ids(role, codec)
         bus, _ = _open(opts, channel, id_filters(accept))
-        rx = RxQueue.attach(bus)  # SocketCAN: a large queue, its drops counted
+        rx = RxQueue.attach(bus, name=role)  # SocketCAN: a large queue, its drops counted
         if sc.faults.active:  # the monitor's socket stays clean: it sees the wire
             bus = wrap_bus(bus, role, sc.faults.specs, sc.faults.seed_for(run_seed),
                            clock, codec=codec, track_sent=opts.mode == "lockstep",

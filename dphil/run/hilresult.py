@@ -4,6 +4,7 @@ every frame sent against every frame decoded."""
 
 from __future__ import annotations
 
+import logging
 import uuid
 from dataclasses import dataclass, field
 from typing import Any, Literal
@@ -25,6 +26,7 @@ from dphil.run.schema import (
 from dphil.run.sim import RunResult
 
 Mode = Literal["lockstep", "realtime"]
+log = logging.getLogger(__name__)
 
 
 @dataclass
@@ -188,3 +190,13 @@ def _totals(t: dict[str, Any]) -> BusTotals:
     peak = max((v["load_pct"] for v in t["peak"].values()), default=None)
     return {"frames": t["frames"], "bits": t["bits"], "load_pct": t["load_pct"],
             "peak_load_pct": peak, "peak": t["peak"]}
+
+
+def warn_node_drops(nodes: dict[str, Any]) -> None:
+    """A warning for each node whose socket lost frames in its receive queue (SocketCAN; the
+    counts are each node's ``port.rx_dropped`` in summary.json)."""
+    for role, rep in nodes.items():
+        dropped = rep.get("port", {}).get("rx_dropped")
+        if dropped:
+            log.warning("the %s's socket dropped %d received frames (its receive queue was "
+                        "full): that node never saw them", role, dropped)

@@ -22,7 +22,7 @@ from typing import Any, Literal
 from dphil.canbus.logformats import log_name
 from dphil.errors import RunError, UsageError
 from dphil.run.fork import ChildProcess, ForkedProcess, die_with_parent
-from dphil.run.hilresult import HilOptions, HilResult
+from dphil.run.hilresult import HilOptions, HilResult, warn_node_drops
 from dphil.run.roles import ROLES
 from dphil.scenario import Scenario
 
@@ -218,7 +218,8 @@ class _BusWatch:
         from dphil.run.monitor import Monitor
 
         self.bus, self.info = open_bus("socketcan", channel, None, receive_own_messages=False)
-        self.rx = RxQueue.attach(self.bus)  # a slow orchestrator must not lose frames unseen
+        # a slow orchestrator must not lose frames unseen
+        self.rx = RxQueue.attach(self.bus, name="bus monitor", sees_all=True)
         self.monitor = Monitor(log_path, channel, opts.bitrate, opts.stuffing,
                                sc.run.dt_s if opts.mode == "lockstep" else None)
         self.notifier = can.Notifier(self.bus, [self.monitor], timeout=0.05)
@@ -298,6 +299,7 @@ def _collect(sc: Scenario, opts: HilOptions, work: Path, wall: float,
         nodes[role] = json.loads((work / f"{role}.json").read_text())
         if "faults" in nodes[role]:
             injected[role] = nodes[role].pop("faults")
+    warn_node_drops(nodes)
     frames = {r: nodes[r]["port"]["sent"] for r in ROLES}
     events = sorted((int(k), r, str(t)) for r in ROLES for k, t in nodes[r].pop("events", []))
     res = RunResult(sc, opts.trigger, sc.run.seed, sc.run.n_steps, wall, traces, tx, frames,

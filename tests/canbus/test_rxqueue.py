@@ -37,6 +37,7 @@ def _drain(sock: socket.socket) -> int:
 
 def test_every_datagram_is_received_or_counted_dropped(udp_pair: Any) -> None:
     rx_sock, tx = udp_pair
+    rx_sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)  # small, whatever the default
     queue = RxQueue.attach(SimpleNamespace(socket=rx_sock, channel_info="udp"), 4096)
     assert queue is not None
     assert queue.dropped() == 0
@@ -84,3 +85,35 @@ def test_a_bus_without_a_kernel_socket_has_no_queue() -> None:
         assert RxQueue.attach(bus) is None
     finally:
         bus.shutdown()
+
+
+def test_without_privileges_a_larger_queue_is_not_shrunk(udp_pair: Any, monkeypatch: Any) -> None:
+    """SO_RCVBUFFORCE refused (not root): SO_RCVBUF, capped at rmem_max, is not used on a
+    queue already larger than it could make it."""
+    from dphil.canbus import rxqueue
+
+    rx_sock, _ = udp_pair
+    rx_sock.setsockopt(socket.SOL_SOCKET, rxqueue._SO_RCVBUFFORCE, 1 << 20)  # root, here
+    before = rx_sock.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF)
+    monkeypatch.setattr(rxqueue, "_SO_RCVBUFFORCE", -1)  # an option the kernel refuses
+    monkeypatch.setattr(rxqueue, "_rmem_max", lambda: 212992)
+    queue = RxQueue.attach(SimpleNamespace(socket=rx_sock, channel_info="udp"), 4 << 20)
+    assert queue is not None and queue.rcvbuf_bytes == before
+
+
+def test_a_capped_monitor_queue_is_a_warning_once_nodes_only_info(udp_pair: Any, monkeypatch: Any,
+                                                                   caplog: Any) -> None:
+    from dphil.canbus import rxqueue
+
+    monkeypatch.setattr(rxqueue, "_warned", [])
+    monkeypatch.setattr(rxqueue, "_raise", lambda *a: None)  # as if rmem_max capped it
+    rx_sock, _ = udp_pair
+    rx_sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
+    bus = SimpleNamespace(socket=rx_sock, channel_info="udp")
+    with caplog.at_level("INFO", logger="dphil.canbus.rxqueue"):
+        RxQueue.attach(bus, name="ecu1")
+        RxQueue.attach(bus, name="bus monitor", sees_all=True)
+        RxQueue.attach(bus, name="bus monitor", sees_all=True)
+    levels = [(r.levelname, "bus monitor" in r.getMessage()) for r in caplog.records
+              if "not the" in r.getMessage()]
+    assert levels == [("INFO", False), ("WARNING", True), ("INFO", True)]

@@ -11,6 +11,7 @@ import os
 from pathlib import Path
 from typing import Any
 
+import pytest
 from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
@@ -60,7 +61,7 @@ def _strict(path: Path) -> None:
     json.loads(path.read_text(encoding="utf-8"), parse_constant=refuse)
 
 
-def _rc(argv: list[str], capsys: Any) -> int:
+def _rc(argv: list[str], capsys: Any, hypothesis_event: bool = True) -> int:
     """Exit status of ``dphil ARGV`` (argparse's usage errors included); no traceback."""
     try:
         rc = main(argv)
@@ -69,7 +70,8 @@ def _rc(argv: list[str], capsys: Any) -> int:
     err = capsys.readouterr().err
     assert "Traceback" not in err, err
     assert rc in (0, 1, 2, 3), (rc, err)
-    event(f"exit {rc}")
+    if hypothesis_event:
+        event(f"exit {rc}")
     return rc
 
 
@@ -81,6 +83,29 @@ def test_any_override_of_any_key_is_run_or_refused(key, value, tmp_path_factory,
              capsys)
     if rc == 0:
         _strict(out / "summary.json")
+
+
+#: every key gets each of these in the slow exhaustive test (the extremes a random draw of the
+#: test above may or may not reach: denormals, near the largest double, huge integers)
+EXHAUSTIVE_VALUES = [*HOSTILE_NUMBERS, "true", '"x"', "[]", "[1]", "[nan, nan, nan]",
+                     "[1e308, 0, 0]", "{}", "[0, 0, 0]", "[-1, -1, -1]", "1e-310", "-5e-324",
+                     "5e-324", "1e-12", "1e30", "-1e30", "1e200", "-1e200", "4.7e307",
+                     "1180591620717411303424", "[1e308, 1e308, 1e308]", "[-1e200, 0, 0]",
+                     "[1e308, 1e308, 1e308, 1e308, 1e308, 1e308, 1e308]"]
+
+
+@pytest.mark.slow
+@pytest.mark.filterwarnings("error::RuntimeWarning")  # an overflow is a second line too
+@pytest.mark.parametrize("key", KEYS)
+def test_every_key_with_every_extreme_is_run_or_refused(key, tmp_path, capsys):
+    """Not a sample: each key with each of EXHAUSTIVE_VALUES, and no numpy overflow warning
+    on the way (before their bounds, 20 ship, wind, wave, observer and controller keys gave
+    a math domain error or an overflow)."""
+    for value in EXHAUSTIVE_VALUES:
+        rc = _rc(["simulate", *RUN, "--no-bus-log", "--out", str(tmp_path), "--set",
+                  f"{key}={value}"], capsys, hypothesis_event=False)
+        if rc == 0:
+            _strict(tmp_path / "summary.json")
 
 
 NUMBERS = st.sampled_from([*HOSTILE_NUMBERS, "abc", "", "0x10", "1_000", "0.02", "--"])

@@ -47,7 +47,7 @@ def test_hil_summary_carries_the_monitors_drops(monkeypatch: pytest.MonkeyPatch)
         def dropped(self) -> int:
             return 3
 
-    monkeypatch.setattr(RxQueue, "attach", classmethod(lambda cls, bus, *a: Counted()))
+    monkeypatch.setattr(RxQueue, "attach", classmethod(lambda cls, bus, *a, **kw: Counted()))
     sc = load_scenario("paper", ["run.duration_s=0.05"])
     res = run_hil(sc, HilOptions())
     s = res.summary()
@@ -60,3 +60,30 @@ def test_no_kernel_queue_no_key() -> None:
     s = res.summary()
     assert "rx_dropped" not in s["busload"]
     assert all("rx_dropped" not in node["port"] for node in s["nodes"].values())
+
+
+def test_cannot_say_stays_cannot_say() -> None:
+    mon = Monitor(None, "vcan0", 250_000, "exact")
+    mon.meter.note_rx_dropped(None)
+    mon.meter.note_rx_dropped(5)
+    assert mon.meter.report().data["rx_dropped"] is None
+    mon.meter.note_rx_dropped(2)  # counts are totals so far, not increments
+    assert mon.meter.report().data["rx_dropped"] is None
+
+
+def test_a_nodes_drops_are_a_warning(monkeypatch: pytest.MonkeyPatch, caplog) -> None:
+    class Counted:
+        rcvbuf_bytes = 8 << 20
+
+        def __init__(self, n: int) -> None:
+            self.n = n
+
+        def dropped(self) -> int:
+            return self.n
+
+    monkeypatch.setattr(RxQueue, "attach", classmethod(
+        lambda cls, bus, *a, name="", **kw: Counted(0 if name == "bus monitor" else 5)))
+    res = run_hil(load_scenario("paper", ["run.duration_s=0.05"]), HilOptions())
+    assert res.summary()["busload"]["rx_dropped"] == 0
+    warned = [r.getMessage() for r in caplog.records if "received frames" in r.getMessage()]
+    assert len(warned) == 8 and any("the controller's socket dropped 5" in w for w in warned)

@@ -53,7 +53,7 @@ BAD_SETS = [
     ("run.eta0=[0,-2e6,0]", "run.eta0 = [0.0, -2000000.0, 0.0]", "1e+06 m"),
     ("run.eta_d=[0,0,1e9]", "run.eta_d = [0.0, 0.0, 1000000000.0]", "360 deg"),
     ("run.nu0=[1e3,0,0]", "run.nu0 = [1000.0, 0.0, 0.0]", "50 m/s"),
-    ("observer.width=0", "observer.width = 0.0", ">= 1e-06"),
+    ("observer.width=0", "observer.width = 0.0", "in [1e-06, 1e6]"),
     ("observer.nodes=0", "observer.nodes = 0", "[1, 10000]"),
     ("observer.nodes=100000", "observer.nodes = 100000", "[1, 10000]"),
     ("observer.c=[0,5,5]", "observer.c = [0.0, 5.0, 5.0]", "> 0"),
@@ -63,9 +63,13 @@ BAD_SETS = [
     ("ship.mass_kg=1e308", "ship.mass_kg = 1e+308", "<= 1e+09 kg"),
     ("ship.x_udot=1e7", "ship.x_udot = 10000000.0", "positive definite"),
     ("controller.k_v=[-1,0.2,0.2]", "controller.k_v = [-1.0, 0.2, 0.2]", ">= 0"),
-    ("controller.lambda_v_ref_mps=0", "controller.lambda_v_ref_mps = 0.0", "(0, 1000] m/s"),
+    ("controller.lambda_v_ref_mps=0", "controller.lambda_v_ref_mps = 0.0", "[1e-06, 1000] m/s"),
     ("controller.lambda_v_ref_mps=1e308", "controller.lambda_v_ref_mps = 1e+308",
-     "(0, 1000] m/s"),
+     "[1e-06, 1000] m/s"),
+    ("environment.wind.coefficients.cd_t=0", "environment.wind.coefficients.cd_t = 0.0",
+     "(0, 10] (it divides)"),
+    ("environment.wind.coefficients.delta=5", "environment.wind.coefficients.delta = 5.0",
+     "[0, 1]"),
     ("protocol.measurement_period_s=0", "protocol.measurement_period_s = 0.0", "(0, 1e+06] s"),
     ("protocol.feedback_period_s=0", "protocol.feedback_period_s = 0.0", "(0, 1e+06] s"),
     ("protocol.heartbeat_period_s=-1", "protocol.heartbeat_period_s = -1.0", "(0, 1e+06] s"),
@@ -179,7 +183,8 @@ def test_scenario_directory_without_suffix(tmp_path, capsys):
 def test_bad_value_inside_a_file_names_file_and_key(tmp_path):
     p = tmp_path / "s.toml"
     p.write_text('extends = "paper"\n[observer]\nwidth = 0.0\n')
-    with pytest.raises(ConfigError, match=r"s\.toml: observer\.width = 0\.0: must be >= 1e-06 "):
+    with pytest.raises(ConfigError,
+                       match=r"s\.toml: observer\.width = 0\.0: must be in \[1e-06, 1e6\] "):
         load_scenario(str(p))
     p.write_text('extends = "paper"\n[run]\ndt_s = nan\n')
     with pytest.raises(ConfigError, match=r"s\.toml: run\.dt_s = nan: must be a finite number$"):

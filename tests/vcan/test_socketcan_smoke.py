@@ -180,6 +180,8 @@ def test_a_full_receive_queue_is_counted_not_silent() -> None:
     reader = can.Bus(interface="socketcan", channel=canutils.interface())
     sender = open_bus()
     try:
+        sock: socket.socket = reader.socket  # type: ignore[attr-defined]
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)  # small, whatever the default
         queue = RxQueue.attach(reader, 4096)
         assert queue is not None and queue.dropped() == 0
         send_all(sender, ID_PARENT, N_FRAMES)
