@@ -96,8 +96,8 @@ def _raise(sock: socket.socket, current: int, rcvbuf_bytes: int, who: str) -> No
     except OSError:
         pass
     cap = _rmem_max()
-    if cap is not None and current >= 2 * min(rcvbuf_bytes, cap):
-        return  # already as large as SO_RCVBUF could make it: do not shrink it
+    if cap is None or current >= 2 * min(rcvbuf_bytes, cap):
+        return  # as large as SO_RCVBUF could make it, or that cannot be told: never shrink
     try:
         sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, rcvbuf_bytes)
     except OSError as exc:

@@ -61,8 +61,9 @@ def _measure(args: argparse.Namespace, bus: can.BusABC, info: BusInfo,
           file=sys.stderr)
 
     def refresh(elapsed_s: float) -> None:
-        if rx is not None:  # the drops so far, in the table too
-            meter.note_rx_dropped(rx.dropped())
+        so_far = rx.dropped() if rx is not None else None
+        if so_far is not None:  # the drops so far, in the table too
+            meter.note_rx_dropped(so_far)
         if live:  # the table in place, about once a second
             sys.stdout.write("\x1b[H\x1b[2J" + format_table(meter.report().data) +
                              f"\n{elapsed_s:.0f} s\n")

@@ -45,7 +45,7 @@ class ControllerParams:
                 "must be >= 0 (max_speed_mps: 0 = no limit)")
         require(self, "lambda_v_ref_mps", lambda x: 1e-6 <= x <= 1e3,
                 "must be in [1e-06, 1000] m/s (a ship's velocity scale; it divides)")
-        require(self, "k_c_per_s2", lambda x: x <= 1e6, "must be <= 1e6 1/s^2")
+        require(self, "k_c_per_s2", lambda x: x <= 1e6, "every value must be in [0, 1e6] 1/s^2")
 
     def euler_step_limit(self) -> tuple[float, str]:
         """The step (s) at and above which the explicit Euler step of the lambda-hat law (33)

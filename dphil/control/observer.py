@@ -47,7 +47,7 @@ class ObserverParams:
                 "evaluates all of them)")
         require(self, ("u_range_mps", "v_range_mps", "r_range_rad_s"),
                 lambda x: 0.0 <= x <= 1e3,
-                "must be in [0, 1000] (centres are spaced in [-range, range])")
+                "must be in [0, 1000] m/s (rad/s for r; centres are spaced in [-range, range])")
         require(self, "width", lambda x: MIN_WIDTH <= x <= 1e6,
                 f"must be in [{MIN_WIDTH:g}, 1e6] (varsigma of eq. (11), divides; the paper "
                 "uses 3)")

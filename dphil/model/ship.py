@@ -49,8 +49,8 @@ class ShipParams:
         require(self, "mass_kg", lambda x: 0.0 < x <= MAX_MASS_KG,
                 f"must be > 0 and <= {MAX_MASS_KG:g} kg (the largest ship ever built displaced "
                 "~6.6e8 kg)")
-        require(self, ("x_udot", "y_vdot"), lambda x: abs(x) <= 10 * MAX_MASS_KG,
-                f"must be in [-{10 * MAX_MASS_KG:g}, {10 * MAX_MASS_KG:g}] kg (added mass)")
+        require(self, ("x_udot", "y_vdot"), lambda x: abs(x) <= 1e10,
+                "must be in [-1e10, 1e10] kg (added mass: at most ten times the largest ship's)")
         require(self, ("y_rdot", "iz_minus_nrdot"), lambda x: abs(x) <= 1e16,
                 "must be in [-1e16, 1e16] (kg m, kg m^2; a 460-m ship's I_z is ~1e13 kg m^2)")
         self._check_mass_matrix()

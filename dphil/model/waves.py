@@ -71,7 +71,7 @@ class WaveDriftParams:
     def __post_init__(self) -> None:
         require(self, "draft_m", lambda x: x > 0.0, "must be > 0 m")
         require(self, ("beam_m", "waterline_length_m"), lambda x: 0.0 < x <= 1e3,
-                "dimensions must be in (0, 1000] m (the longest ship built: 458 m)")
+                "dimensions must be in (0, 1000] m (the ship's; the longest built: 458 m)")
         require(self, "yaw_coefficient", lambda x: abs(x) <= 10.0,
                 "must be in [-10, 10] (the lever arm as a share of the waterline length)")
         require(self, "bow_reflection_factor", lambda x: x >= 0.0, "must be >= 0")

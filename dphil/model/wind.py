@@ -107,9 +107,10 @@ class WindParams:
 
     def __post_init__(self) -> None:
         require(self, "mean_speed_mps", lambda x: x == 0.0 or 0.01 <= x <= 100.0,
-                "must be 0 (no wind) or in [0.01, 100] m/s (the strongest gust measured: "
-                "113 m/s)")
-        require(self, "reference_height_m", lambda x: 0.1 <= x <= 1e3, "must be in [0.1, 1000] m")
+                "must be 0 (no wind) or in [0.01, 100] m/s (a 1-hour mean at 10 m; the "
+                "strongest hurricanes sustain about 80 m/s)")
+        require(self, "reference_height_m", lambda x: 0.01 <= x <= 1e3,
+                "must be in [0.01, 1000] m")
         require(self, "n_components", lambda n: 1 <= n <= MAX_COMPONENTS, COMPONENTS_ALLOWED)
         require(self, "f_max_hz", lambda x: 0.0 < x <= 100.0, "must be in (0, 100] Hz")
         require(self, "f_min_hz", lambda x: 0.0 < x < self.f_max_hz,
@@ -117,8 +118,9 @@ class WindParams:
         require(self, "air_density_kgpm3", lambda x: x > 0.0, "must be > 0 kg/m^3")
         require(self, ("frontal_area_m2", "lateral_area_m2"), lambda x: x > 0.0,
                 "areas must be > 0 m^2")
-        require(self, "length_overall_m", lambda x: 1.0 <= x <= 1e3,
-                "must be in [1, 1000] m (the longest ship built: 458 m)")
+        require(self, "length_overall_m", lambda x: 0.1 <= x <= 1e3,
+                "must be in [0.1, 1000] m (a model ship in a basin to the longest ship built, "
+                "458 m)")
         require(self, "lateral_centroid_x_m", lambda x: abs(x) <= 1e3,
                 "must be in [-1000, 1000] m (ahead of midships)")
 
