@@ -89,10 +89,6 @@ def _rx_line(dropped: int | None) -> str:
     return "receive queue: no frame dropped"
 
 
-def _bold_if(flag: bool, text: str) -> str:
-    return f"<b style='color:#b00'>{text}</b>" if flag else text
-
-
 def to_json(data: Mapping[str, Any]) -> str:
     """The report as JSON text: ``json.dumps(data, indent=2, allow_nan=False)``, written a
     column at a time (:mod:`dphil.busload.jsonout`)."""
@@ -324,6 +320,10 @@ def _comparison_html(rows: Sequence[ComparisonRow], label_a: str, label_b: str) 
 
 
 def _head_html(d: Mapping[str, Any], title: str) -> list[str]:
+    rx = ""
+    if "rx_dropped" in d:  # live on SocketCAN; a loss in bold red
+        text = html.escape(_rx_line(d["rx_dropped"])) + "."
+        rx = "<br>" + (f"<b style='color:#b00'>{text}</b>" if d["rx_dropped"] else text)
     return [
         "<!DOCTYPE html><html><head><meta charset='utf-8'>",
         f"<title>{html.escape(title)}</title>",
@@ -333,9 +333,7 @@ def _head_html(d: Mapping[str, Any], title: str) -> list[str]:
         f"Nominal bitrate {d['bitrate']:.0f} bit/s; stuffing: {html.escape(d['stuffing_model'])}"
         f"<br>{html.escape(d['fd_model'])}<br>Duration {d['duration_s']:.3f} s; peak load over "
         f"sliding windows of {', '.join(f'{w:g} s' for w in d['windows_s'])}.<br>"
-        f"Error frames {d['error_frames']}, bad log lines {d['bad_lines']}."
-        + (f"<br>{_bold_if(bool(d['rx_dropped']), html.escape(_rx_line(d['rx_dropped'])))}."
-           if "rx_dropped" in d else "") + "</p>",
+        f"Error frames {d['error_frames']}, bad log lines {d['bad_lines']}.{rx}</p>",
     ]
 
 

@@ -151,8 +151,8 @@ class BusPort:
 
     def __init__(self, node: Node, bus: can.BusABC, codec: FrameCodec,
                  accept: set[int] | None = None,
-                 outgoing: Callable[[float, list[Message]], list[Message]] | None = None
-                 ) -> None:
+                 outgoing: Callable[[float, list[Message]], list[Message]] | None = None,
+                 rx: RxQueue | None = None) -> None:
         self.node = node
         self.outgoing = outgoing  # e.g. the controller's safety gate
         self.bus = bus
@@ -168,9 +168,9 @@ class BusPort:
         #: the pause between ENOBUFS retries; lockstep drivers set it to no pause (simulated
         #: time: the wall clock drains no queue, and ``--fault enobufs`` must not cost seconds)
         self.retry_pause: Callable[[float], None] = time.sleep
-        #: the socket's receive queue, if the bus has one (set by who opened the bus, before
-        #: any wrapper): its drops are read by :meth:`count_rx_drops`
-        self.rx: RxQueue | None = None
+        #: the socket's receive queue, if the bus has one (attached by who opened the bus,
+        #: before any wrapper): its drops are read by :meth:`count_rx_drops`
+        self.rx = rx
 
     def send(self, messages: Sequence[Message], timestamp: float) -> None:
         """Encode and send, one message after the other; ENOBUFS is retried a bounded number

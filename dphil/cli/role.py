@@ -201,8 +201,7 @@ def run_role(role: str, args: argparse.Namespace, arm_needed: bool = False) -> i
                 if limits.max_pitch_rate_per_s else ""))
             clock_fn = time.time if args.mode == "realtime" else None  # frame stamps
             node = GatedController(node, gate, sc.run.dt_s, clock_fn)  # type: ignore[assignment]
-    port = BusPort(node, bus, codec, accept, outgoing=gate.filter if gate else None)
-    port.rx = rx
+    port = BusPort(node, bus, codec, accept, outgoing=gate.filter if gate else None, rx=rx)
     commanding = hw and armed and gate is not None  # the controller, transmitting
     return _run_and_stop(role, args, sc, node, port, bus, info, gate, commanding, say)
 

@@ -155,8 +155,7 @@ def _node_ports(sc: Scenario, opts: HilOptions, channel: str, seed: int | None,
             bus = wrap_bus(bus, role, sc.faults.specs, sc.faults.seed_for(run_seed),
                            clock, codec=codec, track_sent=opts.mode == "lockstep",
                            error_frames=_error_frames(opts.interface))
-        ports.append(BusPort(node, bus, codec, accept))
-        ports[-1].rx = rx
+        ports.append(BusPort(node, bus, codec, accept, rx=rx))
     for p in ports:
         p.node.start(sc.run.n_steps)
 
