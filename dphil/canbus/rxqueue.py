@@ -19,6 +19,7 @@ import platform
 import socket
 import struct
 import sys
+import time
 from dataclasses import dataclass
 
 import can
@@ -32,6 +33,7 @@ _SO_RCVBUFFORCE = getattr(socket, "SO_RCVBUFFORCE", 33)  # root (CAP_NET_ADMIN):
 #: powerpc, s390, mips, alpha), other values on parisc and sparc (not counted there)
 _SO_MEMINFO = 55
 _MEMINFO_VARS = 9
+_MEMINFO_RMEM_ALLOC = 0  # SK_MEMINFO_RMEM_ALLOC: bytes of frames waiting in the queue
 _MEMINFO_DROPS = 8  # SK_MEMINFO_DROPS: sk_drops
 
 
@@ -83,6 +85,21 @@ class RxQueue:
             return None
         return (now - self.drops_at_start) & 0xFFFFFFFF
 
+    def queued_bytes(self) -> int | None:
+        """Bytes of frames waiting in the queue, not read yet (0: the reader has taken every
+        frame that arrived); None if that cannot be told."""
+        return _meminfo(self.sock, _MEMINFO_RMEM_ALLOC)
+
+    def wait_read(self, timeout_s: float, poll_s: float = 0.01) -> bool:
+        """Wait until a reader in another thread has taken every frame that arrived (at most
+        ``timeout_s``); False if frames still wait then (or if that cannot be told)."""
+        deadline = time.monotonic() + timeout_s
+        while (left := self.queued_bytes()) != 0:
+            if left is None or time.monotonic() >= deadline:
+                return False
+            time.sleep(poll_s)
+        return True
+
 
 _warned: list[str] = []  # the capped queue a monitor was warned about (once per process)
 
@@ -115,6 +132,11 @@ def _rmem_max() -> int | None:
 
 def _drops(sock: socket.socket) -> int | None:
     """The socket's kernel drop counter, or None where SO_MEMINFO is not available."""
+    return _meminfo(sock, _MEMINFO_DROPS)
+
+
+def _meminfo(sock: socket.socket, index: int) -> int | None:
+    """Entry ``index`` of the socket's SO_MEMINFO, or None where it is not available."""
     if not sys.platform.startswith("linux") or platform.machine().startswith(("parisc",
                                                                                "sparc")):
         return None
@@ -122,6 +144,6 @@ def _drops(sock: socket.socket) -> int | None:
         raw = sock.getsockopt(socket.SOL_SOCKET, _SO_MEMINFO, 4 * _MEMINFO_VARS)
     except OSError:
         return None
-    if len(raw) < 4 * (_MEMINFO_DROPS + 1):
+    if len(raw) < 4 * (index + 1):
         return None
-    return int(struct.unpack_from("I", raw, 4 * _MEMINFO_DROPS)[0])
+    return int(struct.unpack_from("I", raw, 4 * index)[0])

@@ -224,8 +224,17 @@ class _BusWatch:
                                sc.run.dt_s if opts.mode == "lockstep" else None)
         self.notifier = can.Notifier(self.bus, [self.monitor], timeout=0.05)
 
-    def close(self, linger_s: float = 0.0) -> None:
-        time.sleep(linger_s)  # let the monitor read the last frames
+    def close(self, read_all_s: float = 0.0) -> None:
+        """Stop logging; with ``read_all_s`` (the nodes have ended) first wait, up to that
+        long, until the monitor has read every frame that is queued for it: on a slow machine
+        its 4-MiB queue holds a backlog of thousands at the end."""
+        if read_all_s > 0.0:
+            time.sleep(0.05)  # a frame sent last may still be on its way to the socket
+            if self.rx is None or self.rx.queued_bytes() is None:
+                time.sleep(0.2)  # the queue cannot be seen: a short linger
+            elif not self.rx.wait_read(read_all_s):
+                log.warning("the bus monitor had not read every frame after %g s: the last "
+                            "ones are missing from the bus log", read_all_s)
         self.notifier.stop()
         if self.rx is not None:
             self.monitor.note_dropped(self.rx.dropped(), self.rx.rcvbuf_bytes)
@@ -274,7 +283,7 @@ def run_processes(sc: Scenario, opts: HilOptions, out: Path | None, progress: An
         if stopped:
             log.warning("stopped nodes %s", ", ".join(stopped))
         raise
-    watch.close(linger_s=0.2)
+    watch.close(read_all_s=opts.timeout_s)
     group.stop()
     return _collect(sc, opts, work, wall, watch)
 

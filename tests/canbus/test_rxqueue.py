@@ -117,3 +117,20 @@ def test_a_capped_monitor_queue_is_a_warning_once_nodes_only_info(udp_pair: Any,
     levels = [(r.levelname, "bus monitor" in r.getMessage()) for r in caplog.records
               if "not the" in r.getMessage()]
     assert levels == [("INFO", False), ("WARNING", True), ("INFO", True)]
+
+
+def test_wait_read_until_a_reader_took_every_datagram(udp_pair: Any) -> None:
+    import threading
+
+    rx_sock, tx = udp_pair
+    queue = RxQueue.attach(SimpleNamespace(socket=rx_sock, channel_info="udp"))
+    assert queue is not None and queue.queued_bytes() == 0
+    for _ in range(50):
+        tx.sendto(b"\x00" * 16, rx_sock.getsockname())
+    assert queue.queued_bytes() > 0
+    assert queue.wait_read(0.05) is False  # nobody reads: still queued when the time is up
+    reader = threading.Thread(target=_drain, args=(rx_sock,))
+    reader.start()
+    assert queue.wait_read(5.0) is True
+    reader.join()
+    assert queue.queued_bytes() == 0
