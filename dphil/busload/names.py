@@ -28,12 +28,12 @@ class Names:
     @classmethod
     def from_dbc(cls, path: str | Path) -> Names:
         """Read any DBC; uses the ``Channel`` and ``SimOnly`` attributes where present."""
-        import cantools
+        from dphil.canbus.dbcfile import load_dbc
 
         if Path(path).is_dir():
             raise DbcError(f"DBC file {path}: is a directory")
         try:
-            db = cantools.database.load_file(str(path), strict=False)
+            db = load_dbc(path, strict=False)  # parsed once per content
         except FileNotFoundError:
             raise FileNotFoundError(f"DBC file not found: {path}") from None
         except Exception as exc:

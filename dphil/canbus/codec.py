@@ -31,7 +31,7 @@ from dphil.canbus import e2e
 from dphil.canbus.compiled import NMT_VALUES as _NMT_VALUES
 from dphil.canbus.compiled import _attr, _Field, _Spec
 from dphil.canbus.dbccheck import check_message
-from dphil.canbus.dbcfile import load_dbc
+from dphil.canbus.dbcfile import ContentKey, load_dbc_keyed
 from dphil.canbus.decoding import (
     CodecStats,
     DecodeResult,
@@ -137,11 +137,15 @@ class Codec:
 
     One instance keeps the sender counters of the messages it encodes and, as a receiver, one
     counter checker per arbitration ID.  ``compiled=False``: the generic (reference) path only.
+    ``content_key``: the key of the DBC content ``db`` was parsed from
+    (:func:`~dphil.canbus.dbcfile.load_dbc_keyed`): the code generated for it is then shared by
+    every codec of that content, not only by those of one database object.
     """
 
     def __init__(self, db: Any, max_delta: int = e2e.DEFAULT_MAX_DELTA,
-                 compiled: bool = True) -> None:
+                 compiled: bool = True, content_key: ContentKey | None = None) -> None:
         self.db = db
+        self._content_key = content_key
         self.max_delta = max_delta
         self.stats = CodecStats()
         self._by_id: dict[int, _Spec] = {}
@@ -175,7 +179,7 @@ class Codec:
                "SLOW_ENCODE": self._encode_reference, "SLOW_QUANTIZE": self._quantize_reference}
         decoders: dict[int, Callable[[Any, int], DecodeResult]] = {}
         for spec in self._by_id.values():
-            out = _compiled.codec_message(spec, ctx, self.max_delta)
+            out = _compiled.codec_message(spec, ctx, self.max_delta, self._content_key)
             self.sources[spec.name] = out.source
             decoders[spec.frame_id] = out.decode or (lambda f, _: self._decode_reference(f))
             key = (spec.cls, _key_of_fixed(spec.cls, spec.fixed))
@@ -191,13 +195,13 @@ class Codec:
         """Load a DBC (None: the packaged ``dphil.dbc``); bad files raise with the path named."""
         path = Path(path) if path is not None else dbc_path()
         try:
-            db = load_dbc(path)
+            db, key = load_dbc_keyed(path)
         except FileNotFoundError:
             raise
         except Exception as exc:
             raise DbcError(f"{path}: not a valid DBC: {' '.join(str(exc).split())}") from exc
         try:
-            return cls(db, **kwargs)
+            return cls(db, **{"content_key": key, **kwargs})
         except DbcError as exc:  # a signal dphil cannot use: name the file too
             raise DbcError(f"{path}: {exc}") from None
 

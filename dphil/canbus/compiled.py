@@ -23,7 +23,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import weakref
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Hashable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -184,18 +184,39 @@ class Compiled:
 #: generated modules by DBC message and max_delta (a spec follows from its DBC message alone)
 _GENERATED: weakref.WeakKeyDictionary[Any, dict[int, Source]] = weakref.WeakKeyDictionary()
 
+#: the same by DBC file content (each codec of a file has its own copy of the database, so
+#: its messages are other objects), message name and max_delta; the oldest go first
+_BY_CONTENT: dict[tuple[Hashable, str, int], Source] = {}
+_BY_CONTENT_KEEP = 1024
 
-def codec_message(spec: Any, ctx: Mapping[str, Any], max_delta: int) -> Compiled:
-    """Decoder, encoder and quantiser of one :class:`_Spec`, generated once per DBC message.
+
+def codec_message(spec: Any, ctx: Mapping[str, Any], max_delta: int,
+                  content_key: Hashable | None = None) -> Compiled:
+    """Decoder, encoder and quantiser of one :class:`_Spec`, generated once per DBC message
+    (once per DBC file content with its ``content_key``, see ``Codec``).
 
     ``ctx`` binds the codec's state: LAST (receiver counters), TX (sender counters), N and
     LOST (statistics), REJECT, SLOW_ENCODE and SLOW_QUANTIZE (the reference path)."""
+    src = _source(spec, max_delta, content_key)
+    ns = src.run(ctx)
+    return Compiled(ns.get("decode"), ns.get("encode"), ns.get("quantize"), src.text())
+
+
+def _source(spec: Any, max_delta: int, content_key: Hashable | None) -> Source:
+    if content_key is not None:
+        key = (content_key, spec.name, max_delta)
+        src = _BY_CONTENT.get(key)
+        if src is None:
+            src = _generate(spec, max_delta)
+            while len(_BY_CONTENT) >= _BY_CONTENT_KEEP:
+                _BY_CONTENT.pop(next(iter(_BY_CONTENT)), None)
+            _BY_CONTENT[key] = src
+        return src
     per_delta = _GENERATED.setdefault(spec.cmsg, {})
     src = per_delta.get(max_delta)
     if src is None:
         src = per_delta[max_delta] = _generate(spec, max_delta)
-    ns = src.run(ctx)
-    return Compiled(ns.get("decode"), ns.get("encode"), ns.get("quantize"), src.text())
+    return src
 
 
 def _generate(spec: Any, max_delta: int) -> Source:

@@ -15,12 +15,15 @@ import threading
 from pathlib import Path
 from typing import Any
 
-__all__ = ["load_dbc"]
+__all__ = ["ContentKey", "load_dbc", "load_dbc_keyed"]
 
 #: parsed contents kept (a process rarely loads more than a vendor DBC and dphil.dbc)
 KEEP = 8
 
-_parsed: dict[tuple[bytes, str, bool], bytes] = {}
+#: what identifies a parsed content: the file's SHA-256, its suffix (the format) and strict
+ContentKey = tuple[bytes, str, bool]
+
+_parsed: dict[ContentKey, bytes] = {}
 _lock = threading.Lock()
 
 
@@ -31,6 +34,14 @@ def _digest(path: Path) -> bytes:
 def load_dbc(path: str | Path, strict: bool = True) -> Any:
     """``cantools.database.load_file(path, strict=strict)``, parsed once per file content;
     raises what load_file raises."""
+    return load_dbc_keyed(path, strict)[0]
+
+
+def load_dbc_keyed(path: str | Path, strict: bool = True) -> tuple[Any, ContentKey | None]:
+    """:func:`load_dbc` and the key of the content parsed: two databases of one key are equal
+    (what is built from one, such as a codec's generated code, serves the other).  The key is
+    None when the content cannot be kept (it changed while it was parsed, or cannot be
+    pickled)."""
     import cantools
 
     p = Path(path)
@@ -38,16 +49,16 @@ def load_dbc(path: str | Path, strict: bool = True) -> Any:
     with _lock:
         blob = _parsed.get(key)
     if blob is not None:
-        return pickle.loads(blob)  # our own pickle, made in this process
+        return pickle.loads(blob), key  # our own pickle, made in this process
     db = cantools.database.load_file(str(p), strict=strict)
     try:
         blob = pickle.dumps(db, protocol=pickle.HIGHEST_PROTOCOL)
     except Exception:  # a database that cannot be pickled is parsed each time
-        return db
+        return db, None
     if _digest(p) != key[0]:  # changed while it was parsed: keep nothing
-        return db
+        return db, None
     with _lock:
         while len(_parsed) >= KEEP:
             del _parsed[next(iter(_parsed))]
         _parsed[key] = blob
-    return db
+    return db, key

@@ -57,3 +57,25 @@ def test_missing_and_bad_files_fail_as_before(tmp_path: Path) -> None:
         Codec.from_dbc(bad)
     with pytest.raises(DbcError, match=r"bad\.dbc: not a valid DBC"):
         Codec.from_dbc(bad)  # a failed parse is not kept
+
+
+def test_codecs_of_one_content_share_the_generated_code_and_an_edit_regenerates(
+        tmp_path: Path) -> None:
+    from dphil.canbus import compiled
+
+    path = tmp_path / "a.dbc"
+    text = dbc_path().read_text()
+    path.write_text(text)
+    a = Codec.from_dbc(path)
+    kept = dict(compiled._BY_CONTENT)
+    b = Codec.from_dbc(path)
+    assert a.db is not b.db and a.db.messages[0] is not b.db.messages[0]  # own databases
+    assert kept == compiled._BY_CONTENT and a.sources == b.sources  # nothing generated again
+    line = ' SG_ PitchRatio : 16|16@1- (3.051850947599719e-05,0) [-1|1] "" ECU1'
+    assert text.count(line) >= 1
+    coarser = line.replace("3.051850947599719e-05", "6.103701895199438e-05")
+    path.write_text(text.replace(line, coarser, 1))
+    c = Codec.from_dbc(path)  # a coarser pitch ratio (the same size): generated again
+    assert c.sources["Cmd_p1"] != a.sources["Cmd_p1"] and "6.1037" in c.sources["Cmd_p1"]
+    assert c.sources["Cmd_p2"] == a.sources["Cmd_p2"]
+    assert Codec(c.db, compiled=True).sources == c.sources  # keyed by object, the same code

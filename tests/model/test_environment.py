@@ -9,7 +9,6 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from scipy.integrate import quad
 
 from dphil.model.environment import (
     CurrentParams,
@@ -76,6 +75,8 @@ def test_norsok_peak_period() -> None:
     ("hs_m", "tp_s", "gamma"), [(5.0, 11.27, 3.3), (2.0, 7.0, 1.0), (8.0, 14.0, 5.0)]
 )
 def test_jonswap_m0_is_hs2_over_16(hs_m: float, tp_s: float, gamma: float) -> None:
+    from scipy.integrate import quad  # 1 s to import: here, not when the tests are collected
+
     m0, _ = quad(lambda w: float(jonswap_spectrum(w, hs_m, tp_s, gamma)), 0.05, 10.0, limit=400)
     assert m0 == pytest.approx(hs_m**2 / 16.0, rel=0.03)
 

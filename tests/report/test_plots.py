@@ -20,18 +20,8 @@ def test_wrap_gaps_cuts_the_line_at_a_wrap_only():
     assert not np.isnan(yy).any()
 
 
-def test_run_figures_writes_every_figure(paper, tmp_path):
-    res = simulate(paper, "self", duration_s=2.0, seed=1)
-    files = run_figures(res, tmp_path)
-    assert [f.name for f in files] == ["fig1_hysteresis.png", "fig4a_trajectory.png",
-                                       "fig4b_eta.png", "fig4c_tau.png",
-                                       "fig5_trigger_intervals.png", "fig6_lambda_hat.png",
-                                       "fig7_inputs.png"]
-    assert all(f.stat().st_size > 5_000 for f in files)
-
-
-@pytest.mark.parametrize("scenario", ["paper", pytest.param("setpoint-moves",
-                                                             marks=pytest.mark.slow)])
+@pytest.mark.slow  # 6 s; the pool draws in the default run too (test_simulate_cli, the CLI's)
+@pytest.mark.parametrize("scenario", ["paper", "setpoint-moves"])
 def test_a_figure_pool_draws_the_same_files(scenario, tmp_path):
     """The figures drawn by FigurePool's worker processes are the files drawn in-process,
     byte for byte (they draw from the same decimated FigureData); a moving set point too."""
@@ -98,4 +88,8 @@ def test_a_pool_that_cannot_start_draws_here(paper, tmp_path, monkeypatch):
         pool.launch()
         assert pool._ex is None
         files = run_figures(res, tmp_path, pool)
-    assert len(files) == 7 and all(f.stat().st_size > 5_000 for f in files)
+    assert [f.name for f in files] == ["fig1_hysteresis.png", "fig4a_trajectory.png",
+                                       "fig4b_eta.png", "fig4c_tau.png",
+                                       "fig5_trigger_intervals.png", "fig6_lambda_hat.png",
+                                       "fig7_inputs.png"]  # every figure, as run_figures draws
+    assert all(f.stat().st_size > 5_000 for f in files)

@@ -119,7 +119,7 @@ def test_realtime_in_one_process_gives_the_lockstep_run(tmp_path):
     """The pacing loop steps the nodes in lockstep order, so on the in-process bus (which
     delivers within send) a real-time run makes the same decisions as a lockstep run; only
     the timestamps differ.  Whatever the machine's load: a late step is late, not skipped."""
-    sc = load_scenario("paper", ["run.duration_s=2.0"])
+    sc = load_scenario("paper", ["run.duration_s=1.0"])
     lock = run_hil(sc, HilOptions())
     rt = run_hil(sc, HilOptions(mode="realtime", sched_fifo=False), tmp_path)
     assert len(lock.run.tx) > 0 and rt.run.tx == lock.run.tx

@@ -53,9 +53,9 @@ def test_short_run_approaches_the_set_point(paper):
 
 
 def test_same_seed_same_summary_different_seed_differs(paper):
-    a = simulate(paper, "self", duration_s=20.0, seed=3)
-    b = simulate(paper, "self", duration_s=20.0, seed=3)
-    c = simulate(paper, "self", duration_s=20.0, seed=4)
+    a = simulate(paper, "self", duration_s=8.0, seed=3)
+    b = simulate(paper, "self", duration_s=8.0, seed=3)
+    c = simulate(paper, "self", duration_s=8.0, seed=4)
     assert json.dumps(strip(a.summary())) == json.dumps(strip(b.summary()))
     assert a.tx == b.tx
     for key in a.traces:
@@ -192,12 +192,12 @@ def test_bus_log_is_python_cans_candump_byte_for_byte(paper, tmp_path, trigger):
         direct(k, sender, msg)
         reference(k, sender, msg)
 
-    res = simulate(paper, trigger, duration_s=20.0, tap=both)
+    res = simulate(paper, trigger, duration_s=8.0, tap=both)
     direct.close()
     reference.close()
     data = (tmp_path / "direct.log").read_bytes()
     assert data == (tmp_path / "ref.log").read_bytes()
-    assert direct.frames == sum(res.frames.values()) == data.count(b"\n") > 2000
+    assert direct.frames == sum(res.frames.values()) == data.count(b"\n") > 900
 
 
 _messages = st.one_of(

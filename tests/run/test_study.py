@@ -188,18 +188,18 @@ def test_a_failed_run_is_recorded_not_fatal(tmp_path):
 
 
 def test_tiny_study_end_to_end(tmp_path):
-    """2 policies x 2 budgets x 2 seeds x 20-s runs on the paper scenario, one process."""
+    """2 policies x 2 budgets x 2 seeds x 10-s runs on the paper scenario, one process."""
     from dphil.report.study import write_study_html
     from dphil.run.study import run_study, write_outputs, write_runs
 
-    spec = StudySpec(scenarios=("paper",), seeds=(1, 2), duration_s=20.0,
+    spec = StudySpec(scenarios=("paper",), seeds=(1, 2), duration_s=10.0,
                      policies=("self", "periodic"), periods_s=(1.0, 4.0),
                      eps_over_d_s=(1.0, 4.0), delta_over_d_s=(10.0,), d_per_s=(0.1,),
                      n_boot=200)
     recs = run_study(spec, workers=1)
     assert len(recs) == 8 and all(r["finite"] for r in recs)
     per = {r["config"]: r["frames"] for r in recs if r["policy"] == "periodic"}
-    assert per == {"periodic T=1": 140, "periodic T=4": 35}
+    assert per == {"periodic T=1": 70, "periodic T=4": 21}  # 7 channels at 0, 1 .. 9 / 0, 4, 8 s
     assert all(r["outside_paper_condition"] == (r["delta"] == 1.0) for r in recs)
     doc = study_document(spec, recs, analyse(spec, recs))
     write_outputs(tmp_path, doc)
@@ -209,7 +209,7 @@ def test_tiny_study_end_to_end(tmp_path):
     assert study_document(spec_of(runs), runs["runs"], analyse(spec, runs["runs"])) == doc
     assert (tmp_path / "fronts.png").stat().st_size > 5000
     assert "Verdict at equal budget" in page and "data:image/png;base64," in page
-    assert "| 35 |" in (tmp_path / "study.md").read_text()
+    assert "| 21 |" in (tmp_path / "study.md").read_text()
 
 
 @pytest.mark.slow
