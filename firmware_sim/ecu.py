@@ -100,6 +100,8 @@ class ThrusterEcu(Node):
         self._idle_until = 0
         self._touched = True
         self._thrust = 0.0
+        self._quiet_from = -1  # the first of the quiet steps whose trace rows are not written
+        self._quiet_to = -1  # and the step after the last of them
         self._timeout_k = _first_step_beyond(self.watchdog.controller_timeout_s, dt_s)
         self.set_outages(outages_s)
 
@@ -132,6 +134,7 @@ class ThrusterEcu(Node):
     def start(self, n_steps: int) -> None:
         """Allocate the trace for a run of ``n_steps``."""
         self.allocate_trace(n_steps, {"v_p": 1, "u_p": 1, "thrust_n": 1, "bearing": 1})
+        self._quiet_from = -1
 
     def handle(self, msg: Message) -> None:
         self._touched = True
@@ -249,16 +252,34 @@ class ThrusterEcu(Node):
 
     def step(self, k: int) -> list[Message]:
         if k < self._idle_until and not self._touched:  # nothing can change (see _settle)
-            tr = self.trace
-            if tr and k < len(tr["v_p"]):
-                tr["v_p"][k] = self.v
-                tr["u_p"][k] = self.u
-                tr["thrust_n"][k] = self._thrust
-                tr["bearing"][k] = self.bearing
+            if self._quiet_from < 0:
+                self._quiet_from = k
+            self._quiet_to = k + 1
             return []
+        if self._quiet_from >= 0:
+            self._write_quiet()
         out = self._step(k)
         self._settle(k)
         return out
+
+    def _write_quiet(self) -> None:
+        """The trace rows of the quiet steps since the last step done in full: the values that
+        step left, which no quiet step changes (one slice per column, not a write per step)."""
+        a, b = self._quiet_from, self._quiet_to
+        self._quiet_from = -1
+        tr = self.trace
+        if tr:
+            b = min(b, len(tr["v_p"]))
+            if a < b:
+                tr["v_p"][a:b] = self.v
+                tr["u_p"][a:b] = self.u
+                tr["thrust_n"][a:b] = self._thrust
+                tr["bearing"][a:b] = self.bearing
+
+    def finish(self, n_steps: int) -> None:
+        """Write the rows of the quiet steps at the end (also of a run stopped early)."""
+        if self._quiet_from >= 0:
+            self._write_quiet()
 
     def _settle(self, k: int) -> None:
         """After step k: the steps before ``_idle_until`` change nothing and send nothing if

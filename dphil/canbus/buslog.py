@@ -33,6 +33,19 @@ def candump_line(stamp: str, channel: str, frame: can.Message) -> str:
     return f"{stamp} {channel} {ident}#{flags}{frame.data.hex().upper()} R\n"
 
 
+class _Frame:
+    """What the tap's codecs encode into: the fields of a ``can.Message`` a line needs."""
+
+    __slots__ = ("arbitration_id", "data")
+    is_extended_id = False
+    is_fd = False
+
+    def __init__(self, timestamp: float, arbitration_id: int, is_extended_id: bool, dlc: int,
+                 data: bytearray) -> None:
+        self.arbitration_id = arbitration_id
+        self.data = data
+
+
 class FrameTap:
     """A transport tap (``tap(k, sender, msg)``) writing encoded frames to a candump log."""
 
@@ -46,6 +59,7 @@ class FrameTap:
         self._k = -1
         self._stamp = ""
         self.frames = 0
+        self._heads: dict[int, str] = {}  # " vcan0 101#" per standard ID
 
     def __call__(self, k: int, sender: str, msg: Message) -> None:
         if k != self._k:  # the time stamp of this step (CanutilsLogWriter's rules)
@@ -58,9 +72,16 @@ class FrameTap:
             self._stamp = f"({ts:f})"
         codec = self.codecs.get(sender)
         if codec is None:  # one DBC parse; each sender binds its own counters to it
-            codec = self.codecs[sender] = Codec(self._db)
+            codec = self.codecs[sender] = Codec(self._db, frame=_Frame)
         frame = codec.encode(msg, k * self.dt)
-        self.file.write(candump_line(self._stamp, self.channel, frame))
+        if type(frame) is _Frame:  # a classical frame of a standard ID, as the encoders make
+            head = self._heads.get(frame.arbitration_id)
+            if head is None:
+                head = self._heads[frame.arbitration_id] = \
+                    f" {self.channel} {frame.arbitration_id:03X}#"
+            self.file.write(f"{self._stamp}{head}{frame.data.hex().upper()} R\n")
+        else:  # the reference path's can.Message
+            self.file.write(candump_line(self._stamp, self.channel, frame))
         self.frames += 1
 
     def close(self) -> None:

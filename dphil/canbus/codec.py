@@ -137,15 +137,20 @@ class Codec:
 
     One instance keeps the sender counters of the messages it encodes and, as a receiver, one
     counter checker per arbitration ID.  ``compiled=False``: the generic (reference) path only.
-    ``content_key``: the key of the DBC content ``db`` was parsed from
+    ``frame``: what the compiled encoders build instead of a ``can.Message``, called with the
+    same keywords (timestamp, arbitration_id, is_extended_id, dlc, data): a writer that needs
+    only the ID and the bytes saves the cost of a ``can.Message`` (the reference path still
+    gives one).  ``content_key``: the key of the DBC content ``db`` was parsed from
     (:func:`~dphil.canbus.dbcfile.load_dbc_keyed`): the code generated for it is then shared by
     every codec of that content, not only by those of one database object.
     """
 
     def __init__(self, db: Any, max_delta: int = e2e.DEFAULT_MAX_DELTA,
-                 compiled: bool = True, content_key: ContentKey | None = None) -> None:
+                 compiled: bool = True, content_key: ContentKey | None = None,
+                 frame: Callable[..., Any] | None = None) -> None:
         self.db = db
         self._content_key = content_key
+        self._frame = frame
         self.max_delta = max_delta
         self.stats = CodecStats()
         self._by_id: dict[int, _Spec] = {}
@@ -177,6 +182,8 @@ class Codec:
         ctx = {"LAST": self._rx.last, "TX": self._tx_counters, "N": self.stats.by_key,
                "LOST": self.stats.lost, "REJECT": rejecter(self.stats),
                "SLOW_ENCODE": self._encode_reference, "SLOW_QUANTIZE": self._quantize_reference}
+        if self._frame is not None:
+            ctx["MESSAGE"] = self._frame
         decoders: dict[int, Callable[[Any, int], DecodeResult]] = {}
         for spec in self._by_id.values():
             out = _compiled.codec_message(spec, ctx, self.max_delta, self._content_key)

@@ -10,6 +10,7 @@ from dphil.model.environment import Environment
 from dphil.model.sensors import SensorModel, steps_between_fixes
 from dphil.model.ship import Ship
 from dphil.model.thrusters import column
+from dphil.nodes.trace import TraceRows
 from dphil.protocol.messages import (
     Heartbeat,
     Message,
@@ -62,10 +63,23 @@ class PlantNode(Node):
         self._out_of_range = False
         self._hb_every = max(1, round(sc.protocol.heartbeat_period_s / self.dt))
         self._heartbeat = Heartbeat(int(NodeId.PLANT), int(NmtState.OPERATIONAL))
+        self._trace_n = 0
+        self._states: TraceRows | None = None
+        self._forces: TraceRows | None = None
 
     def start(self, n_steps: int) -> None:
         """Allocate the trace for a run of ``n_steps``."""
         self.allocate_trace(n_steps, {"eta": 3, "nu": 3, "tau": 3, "d_w": 3, "thrust_n": 6})
+        tr = self.trace
+        self._trace_n = len(tr["eta"]) if tr else 0
+        # rows of step k: eta(k), nu(k); and of step k - 1: the forces integrated over it
+        self._states = TraceRows([tr["eta"], tr["nu"]]) if tr else None
+        self._forces = TraceRows([tr["tau"], tr["d_w"], tr["thrust_n"]]) if tr else None
+
+    def _flush_trace(self) -> None:
+        for rows in (self._states, self._forces):
+            if rows is not None:
+                rows.flush()
 
     def handle(self, msg: Message) -> None:
         if isinstance(msg, ThrusterFeedback):
@@ -133,7 +147,7 @@ class PlantNode(Node):
 
     def step(self, k: int) -> list[Message]:
         """Integrate [k-1, k] under what was reported during step k-1, then measure eta(k)."""
-        tr = self.trace
+        n = self._trace_n
         self._last_k = k
         if self._fb_news or k > self._fb_deadline:
             self._watch_thrusters(k)
@@ -148,16 +162,13 @@ class PlantNode(Node):
                 raise NonFiniteState(f"plant: the ship's state [x, y, psi, u, v, r] is not "
                                      f"finite at t = {k * self.dt:g} s (step {k}): "
                                      f"{[float(v) for v in ship.state]}")
-            if tr and j < len(tr["tau"]):
-                tr["tau"][j] = tau
-                tr["d_w"][j] = d
-                tr["thrust_n"][j] = self.thrust
+            if j < n:
+                self._add(self._forces, j, (*tau, *d, *self.thrust))
         if k >= self._next_edge:  # a thruster lost or regained from t_k on
             self._outage_edges(k)
         x, y, psi, u, v, r = ship.state
-        if tr and k < len(tr["eta"]):
-            tr["eta"][k] = (x, y, psi)
-            tr["nu"][k] = (u, v, r)
+        if k < n:
+            self._add(self._states, k, (x, y, psi, u, v, r))
         out: list[Message] = []
         if k % self._meas_every == 0:
             if self.sensors is not None:  # the fix, with the sensors' errors
@@ -174,9 +185,17 @@ class PlantNode(Node):
             out.append(self._heartbeat)
         return out
 
+    @staticmethod
+    def _add(rows: TraceRows | None, k: int, row: tuple[float, ...]) -> None:
+        assert rows is not None  # a trace is allocated when _trace_n > 0
+        if len(rows.rows) >= rows.block or (rows.rows and k != rows.k0 + len(rows.rows)):
+            rows.flush()  # a full block, or not the step after the last row (a gap)
+        rows.add(k, row)
+
     def finish(self, n_steps: int) -> None:
         """Record tau for the last step done (integrated by no further step): step
         n_steps - 1, or the step a stopped run ended with."""
+        self._flush_trace()
         tr = self.trace
         last = min(n_steps - 1, self._last_k)
         if tr and last >= 0:

@@ -50,6 +50,7 @@ def _run(cls: type[ThrusterEcu], number: int, params: ThrusterParams,
         for msg in script.get(k, []):
             ecu.handle(msg)
         frames.append(ecu.step(k))
+    ecu.finish(n)  # the trace is complete after finish (a quiet step's row is written late)
     state = (ecu.p_target, ecu.p_cmd, ecu.v, ecu.u, ecu.bearing, ecu.nmt_state,
              ecu.failsafe_since, ecu.status)
     return frames, state, list(ecu.events), {k: a.tobytes() for k, a in ecu.trace.items()}

@@ -25,7 +25,8 @@ PITCH = [c for c in CHANNELS if c.startswith("p")]
 
 
 def start_controller(tmp_path: Path) -> subprocess.Popen[str]:
-    env = {**os.environ, "DPHIL_RECORD_FILE": str(tmp_path / "sent.txt")}
+    env = {**os.environ, "DPHIL_RECORD_FILE": str(tmp_path / "sent.txt"),
+           "DPHIL_RECORD_HOLD_FILE": str(tmp_path / "hold")}
     argv = [sys.executable, "-c", LAUNCH, "hw0", "controller", "--interface", NAME, "--channel",
             "hw0", "--arm", "--no-alive-check", "--duration", "60", "--ready-line",
             "--report-out", str(tmp_path / "report.json"),
@@ -69,10 +70,14 @@ def test_signals_always_leave_pitch_at_zero(first, second, delay_s, rc, tmp_path
     proc = start_controller(tmp_path)
     before = last_pitch(tmp_path / "sent.txt")
     assert any(v != 0.0 for v in before.values())  # it was commanding pitch
+    hold = tmp_path / "hold"  # while it exists, every send waits (a full transmit queue):
+    if second is not None:  # the second signal surely comes before the stop sequence is done,
+        hold.touch()  # however late this process runs (the stop itself takes some 60 ms)
     proc.send_signal(first)
     if second is not None:
         time.sleep(delay_s)
         proc.send_signal(second)
+        hold.unlink()
     _, err = proc.communicate(timeout=30)
     assert proc.returncode == rc, err
     assert "Traceback" not in err

@@ -2,12 +2,15 @@
 interface other than ``virtual``/``vcan*`` (so it reaches hardware), and every frame sent is
 appended to $DPHIL_RECORD_FILE (candump-like ``ID#DATA`` lines, flushed at once) so that a test
 can read what left a process even after it was killed.  Delivery is python-can's virtual bus.
+While the file $DPHIL_RECORD_HOLD_FILE exists (up to 30 s), every send waits, as on a bus whose
+transmit queue is full: a test can hold a process inside its stop sequence while it signals it.
 
 Register it with :func:`register` (in-process) or run :data:`LAUNCH` with ``python -c``."""
 
 from __future__ import annotations
 
 import os
+import time
 from typing import Any
 
 import can
@@ -23,8 +26,13 @@ class RecordingBus(VirtualBus):
         super().__init__(channel=channel, **kwargs)
         path = os.environ.get("DPHIL_RECORD_FILE")
         self._record = open(path, "a", buffering=1) if path else None  # noqa: SIM115
+        self._hold = os.environ.get("DPHIL_RECORD_HOLD_FILE")
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        if self._hold is not None:
+            deadline = time.monotonic() + 30.0
+            while os.path.exists(self._hold) and time.monotonic() < deadline:
+                time.sleep(0.001)
         super().send(msg, timeout)
         if self._record is not None:
             self._record.write(f"{msg.arbitration_id:03X}#{bytes(msg.data).hex()}\n")
