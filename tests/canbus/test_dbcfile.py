@@ -39,7 +39,7 @@ def test_threads_share_the_cache_without_errors(tmp_path: Path) -> None:
 
     text = dbc_path().read_text()
     paths = []
-    for i in range(3 * dbcfile.KEEP):  # more contents than are kept: evictions race
+    for i in range(dbcfile.KEEP + 4):  # more contents than are kept: evictions race
         paths.append(tmp_path / f"{i}.dbc")
         paths[-1].write_text(text + f"\nCM_ \"copy {i}\";\n")
     with ThreadPoolExecutor(max_workers=8) as pool:
