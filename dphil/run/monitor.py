@@ -10,6 +10,7 @@ from types import SimpleNamespace
 
 import can
 
+from dphil.busload.batch import BlockMeter
 from dphil.busload.meter import BusLoadMeter, Names
 from dphil.canbus.codec import Codec
 from dphil.canbus.logformats import open_writer
@@ -21,7 +22,8 @@ log = logging.getLogger(__name__)
 
 
 class Monitor(can.Listener):
-    """Logs every frame on the bus (candump format) and feeds the bus-load meter.
+    """Logs every frame on the bus (candump format) and feeds the bus-load meter (a block of
+    frames at a time: read ``meter`` after :meth:`stop`).
 
     In lockstep runs (``dt_s`` given) frames are stamped with sim time, taken from the plant's
     SimSync frames, so that the log and the load figures are on the simulated time axis
@@ -38,6 +40,7 @@ class Monitor(can.Listener):
                  dt_s: float | None = None) -> None:
         self.meter = BusLoadMeter(bitrate=bitrate, stuffing=stuffing,
                                   names=Names.from_dbc(dbc_path()))
+        self._accounting = BlockMeter(self.meter)  # the stuffing of a block of frames at once
         self.writer = open_writer(log_path, channel) if log_path else None
         self.frames = 0
         self.dt = dt_s
@@ -66,7 +69,7 @@ class Monitor(can.Listener):
 
     def _emit(self, msg: can.Message) -> None:
         self.frames += 1
-        self.meter.on_message_received(msg)
+        self._accounting.on_message_received(msg)
         if self.writer is not None:
             self.writer.on_message_received(msg)
 
@@ -87,6 +90,7 @@ class Monitor(can.Listener):
         for m in self._held:  # plant frames after the last sync: the step after it
             self._emit(m if self.dt is None else _stamped(m, (self._step + 1) * self.dt))
         self._held = []
+        self._accounting.flush()
         if self.writer is not None:
             self.writer.stop()
 

@@ -1,0 +1,81 @@
+"""Frames accounted in blocks: a Listener in front of a :class:`BusLoadMeter` that gathers plain
+classical data frames and accounts them a block at a time, with the stuffing of all of them
+counted at once (:func:`~dphil.busload.vbits.classical_bits`).
+
+Why: the HIL monitor sees every frame of a run; counting a frame's stuff bits on its own costs
+microseconds, most of the monitor's time.  The figures are the meter's own per-frame ones,
+frame for frame (tests/busload/test_batch.py): the frames go to the meter in arrival order,
+and any other frame (error, remote, CAN FD, a raw DLC above 8) first flushes the block and
+then takes the meter's per-frame path.  A block the meter refuses (a timestamp or an ID out of
+range) is given to it again frame by frame, so each bad frame is counted as before.
+"""
+
+from __future__ import annotations
+
+import can
+import numpy as np
+
+from dphil.busload.accounting import BusLoadMeter
+from dphil.busload.vbits import classical_bits
+
+__all__ = ["BlockMeter"]
+
+
+class BlockMeter(can.Listener):
+    """``meter``'s Listener, accounting plain classical frames ``block`` at a time.
+
+    Call :meth:`flush` (or :meth:`stop`) before reading the meter."""
+
+    def __init__(self, meter: BusLoadMeter, block: int = 1024) -> None:
+        self.meter = meter
+        self.block = max(1, block)
+        self._frames: list[can.Message] = []
+
+    def on_message_received(self, msg: can.Message) -> None:
+        data = msg.data
+        if (msg.is_error_frame or msg.is_fd or msg.is_remote_frame or data is None
+                or msg.dlc != len(data) or len(data) > 8):
+            self.flush()  # arrival order: what was gathered goes first
+            self.meter.on_message_received(msg)
+            return
+        self._frames.append(msg)
+        if len(self._frames) >= self.block:
+            self.flush()
+
+    def flush(self) -> None:
+        """Account the frames gathered."""
+        frames, self._frames = self._frames, []
+        if not frames:
+            return
+        try:
+            ts, keys, bits = _columns(frames, self.meter)
+            self.meter.add_frames(ts, keys, bits)
+        except (ValueError, TypeError, OverflowError):
+            for msg in frames:  # the meter's own path counts each frame it cannot take
+                self.meter.on_message_received(msg)
+
+    def on_error(self, exc: Exception) -> None:
+        self.meter.on_error(exc)
+
+    def stop(self) -> None:
+        self.flush()
+
+
+def _columns(frames: list[can.Message], meter: BusLoadMeter) -> tuple[
+        np.ndarray, np.ndarray, np.ndarray]:
+    """(timestamps, key values, bits) of classical data frames, in their order."""
+    n = len(frames)
+    ts = np.fromiter((float(m.timestamp or 0.0) for m in frames), np.float64, n)
+    arb = np.fromiter((m.arbitration_id for m in frames), np.int64, n)
+    ext = np.fromiter((bool(m.is_extended_id) for m in frames), np.bool_, n)
+    length = np.fromiter((len(m.data) for m in frames), np.int64, n)
+    if bool(np.any((arb < 0) | (arb > np.where(ext, 0x1FFFFFFF, 0x7FF)))):
+        raise ValueError("a CAN ID out of range")  # the per-frame path names it
+    bits = np.empty(n, np.int64)
+    for extended in (False, True):
+        for size in np.unique(length[ext == extended]).tolist():
+            idx = np.flatnonzero((ext == extended) & (length == size))
+            data = np.frombuffer(b"".join(bytes(frames[i].data) for i in idx.tolist()),
+                                 np.uint8).reshape(len(idx), size)
+            bits[idx] = classical_bits(arb[idx], extended, data, meter.stuffing)
+    return ts, arb | (ext.astype(np.int64) << 31), bits
