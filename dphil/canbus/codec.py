@@ -18,7 +18,6 @@ up to half a resolution step (modulo 360).
 from __future__ import annotations
 
 import math
-import numbers
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -45,6 +44,7 @@ from dphil.canbus.decoding import (
     never_raising,
     rejecter,
 )
+from dphil.canbus.values import integral_value, real_value
 from dphil.errors import DbcError, EncodeError
 from dphil.protocol.messages import (
     CHANNELS,
@@ -65,33 +65,6 @@ __all__ = ["Codec", "CodecStats", "DecodeResult", "DecodeStatus", "EncodeError",
 
 #: The attribute that tells a class's messages apart (which channel, thruster or node).
 _KEY_ATTR = {Command: "channel", ThrusterFeedback: "thruster", SimAck: "node", Heartbeat: "node"}
-
-
-def real_value(value: Any) -> float | None:
-    """``value`` as a float if it is a real number (float, int, bool, a numpy scalar, a
-    Fraction: :class:`numbers.Real`), +-inf if it is beyond any float; None if it is not a real
-    number (a str, None, a complex, a list), which encode refuses with an EncodeError."""
-    if type(value) is float:
-        return value
-    if not isinstance(value, numbers.Real):
-        return None
-    try:
-        return float(value)
-    except OverflowError:  # an int or Fraction beyond any float
-        return -math.inf if value < 0 else math.inf
-    except (TypeError, ValueError):
-        return None
-
-
-def integral_value(value: Any) -> int | None:
-    """``value`` as an int if it is an integral number (an int or numpy integer, or a real
-    number with an integral value, e.g. 5.0), else None; a bool is not one."""
-    if isinstance(value, bool):
-        return None
-    if isinstance(value, numbers.Integral):
-        return int(value)
-    x = real_value(value)
-    return int(x) if x is not None and x.is_integer() else None
 
 
 def _node_from_name(name: str) -> NodeId:

@@ -12,13 +12,9 @@ from dataclasses import dataclass
 from typing import Any, Literal
 
 from dphil.canbus import e2e
-from dphil.canbus.codec import (
-    DecodeResult,
-    EncodeError,
-    integral_value,
-    real_value,
-)
+from dphil.canbus.codec import DecodeResult, EncodeError
 from dphil.canbus.decoding import WireCheck
+from dphil.canbus.values import integral_value, real_value
 from dphil.config import ConfigError
 from dphil.protocol.messages import (
     THRUSTERS,
