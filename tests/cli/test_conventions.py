@@ -140,7 +140,7 @@ def test_fd_flags_as_python_can_takes_them():
     assert p.parse_args(["busload", "-i", "virtual", "-c", "x", "--fd"]).fd is True
 
 
-def test_a_subcommand_imports_only_its_own_module(tmp_path):
+def test_a_subcommand_imports_only_its_own_module(tmp_path, capsys):
     """``dphil busload`` starts without the simulation's modules (issue 12: a small log
     analysed in under 0.4 s); every subcommand is still listed where none is named."""
     log = tmp_path / "small.log"
@@ -151,9 +151,10 @@ def test_a_subcommand_imports_only_its_own_module(tmp_path):
             "('dphil.scenario', 'dphil.run.sim', 'matplotlib', 'dphil.cli.simulate')))")
     assert subprocess.run([sys.executable, "-c", code]).returncode == 0
     for argv in (["simulat"], ["-h", "simulate"], ["--help", "busload"]):
-        res = subprocess.run([sys.executable, "-m", "dphil", *argv], capture_output=True,
-                             text=True)
-        out = res.stdout + res.stderr  # a misspelling (error) or the top-level help
+        with pytest.raises(SystemExit):
+            main(argv)
+        cap = capsys.readouterr()
+        out = cap.out + cap.err  # a misspelling (error) or the top-level help
         assert all(name in out for name in SUBCOMMANDS), (argv, out)
 
 
