@@ -266,7 +266,6 @@ class ThrusterEcu(Node):
         """The trace rows of the quiet steps since the last step done in full: the values that
         step left, which no quiet step changes (one slice per column, not a write per step)."""
         a, b = self._quiet_from, self._quiet_to
-        self._quiet_from = -1
         tr = self.trace
         if tr:
             b = min(b, len(tr["v_p"]))
@@ -275,6 +274,7 @@ class ThrusterEcu(Node):
                 tr["u_p"][a:b] = self.u
                 tr["thrust_n"][a:b] = self._thrust
                 tr["bearing"][a:b] = self.bearing
+        self._quiet_from = -1  # after the writes: a stop in between leaves them to finish()
 
     def finish(self, n_steps: int) -> None:
         """Write the rows of the quiet steps at the end (also of a run stopped early)."""

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import math
 import threading
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from typing import Any, cast
 
 import can
@@ -150,6 +150,15 @@ class BusLoadMeter(can.Listener):
             raise ValueError(_range_error(timestamp))
         bits = self.counter.classical(arbitration_id, is_extended, is_remote, dlc, data)
         self._append(timestamp, bits, self._keys.one(arbitration_id | is_extended << 31))
+
+    def add_counted(self, ts: Sequence[float], keys: Sequence[int], bits: Sequence[int]) -> None:
+        """Classical frames whose bits are counted already (timestamps and IDs in range; key
+        values ``arbitration_id | extended << 31``): what :meth:`add_classical` does after
+        counting, frame by frame, so that blocks are accounted at the same frames."""
+        with self._lock:
+            one, append = self._keys.one, self._append
+            for t, key, n in zip(ts, keys, bits, strict=True):
+                append(t, n, one(key))
 
     def _append(self, timestamp: float, bits: int, key: int) -> None:
         pending = self._pending

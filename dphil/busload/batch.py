@@ -1,13 +1,15 @@
 """Frames accounted in blocks: a Listener in front of a :class:`BusLoadMeter` that gathers plain
-classical data frames and accounts them a block at a time, with the stuffing of all of them
-counted at once (:func:`~dphil.busload.vbits.classical_bits`).
+classical data frames and counts the stuff bits of a block of them at once
+(:func:`~dphil.busload.vbits.classical_bits`).
 
 Why: the HIL monitor sees every frame of a run; counting a frame's stuff bits on its own costs
 microseconds, most of the monitor's time.  The figures are the meter's own per-frame ones,
-frame for frame (tests/busload/test_batch.py): the frames go to the meter in arrival order,
-and any other frame (error, remote, CAN FD, a raw DLC above 8) first flushes the block and
-then takes the meter's per-frame path.  A block the meter refuses (a timestamp or an ID out of
-range) is given to it again frame by frame, so each bad frame is counted as before.
+frame for frame, whatever the order of the timestamps (tests/busload/test_batch.py): the
+counted frames go to the meter one by one in arrival order (:meth:`BusLoadMeter.add_counted`,
+so its blocks end at the same frames), and any other frame (error, remote, CAN FD, a raw DLC
+above 8) first flushes what was gathered and then takes the meter's per-frame path.  A block
+with a timestamp or an ID out of range goes to the meter frame by frame, so each bad frame is
+counted as before.
 """
 
 from __future__ import annotations
@@ -15,14 +17,14 @@ from __future__ import annotations
 import can
 import numpy as np
 
-from dphil.busload.accounting import BusLoadMeter
+from dphil.busload.accounting import MAX_ABS_TIMESTAMP_S, BusLoadMeter
 from dphil.busload.vbits import classical_bits
 
 __all__ = ["BlockMeter"]
 
 
 class BlockMeter(can.Listener):
-    """``meter``'s Listener, accounting plain classical frames ``block`` at a time.
+    """``meter``'s Listener, counting the bits of plain classical frames ``block`` at a time.
 
     Call :meth:`flush` (or :meth:`stop`) before reading the meter."""
 
@@ -48,11 +50,14 @@ class BlockMeter(can.Listener):
         if not frames:
             return
         try:
-            ts, keys, bits = _columns(frames, self.meter)
-            self.meter.add_frames(ts, keys, bits)
-        except (ValueError, TypeError, OverflowError):
-            for msg in frames:  # the meter's own path counts each frame it cannot take
+            columns = _columns(frames, self.meter)
+        except Exception:  # the per-frame path names and counts what is wrong
+            columns = None
+        if columns is None:
+            for msg in frames:
                 self.meter.on_message_received(msg)
+            return
+        self.meter.add_counted(*columns)
 
     def on_error(self, exc: Exception) -> None:
         self.meter.on_error(exc)
@@ -62,15 +67,17 @@ class BlockMeter(can.Listener):
 
 
 def _columns(frames: list[can.Message], meter: BusLoadMeter) -> tuple[
-        np.ndarray, np.ndarray, np.ndarray]:
-    """(timestamps, key values, bits) of classical data frames, in their order."""
+        list[float], list[int], list[int]] | None:
+    """(timestamps, key values, bits) of classical data frames, in their order; None if a
+    timestamp or an ID is out of range."""
     n = len(frames)
     ts = np.fromiter((float(m.timestamp or 0.0) for m in frames), np.float64, n)
     arb = np.fromiter((m.arbitration_id for m in frames), np.int64, n)
     ext = np.fromiter((bool(m.is_extended_id) for m in frames), np.bool_, n)
     length = np.fromiter((len(m.data) for m in frames), np.int64, n)
-    if bool(np.any((arb < 0) | (arb > np.where(ext, 0x1FFFFFFF, 0x7FF)))):
-        raise ValueError("a CAN ID out of range")  # the per-frame path names it
+    if not bool(np.all(np.abs(ts) <= MAX_ABS_TIMESTAMP_S)) or bool(
+            np.any((arb < 0) | (arb > np.where(ext, 0x1FFFFFFF, 0x7FF)))):
+        return None
     bits = np.empty(n, np.int64)
     for extended in (False, True):
         for size in np.unique(length[ext == extended]).tolist():
@@ -78,4 +85,4 @@ def _columns(frames: list[can.Message], meter: BusLoadMeter) -> tuple[
             data = np.frombuffer(b"".join(bytes(frames[i].data) for i in idx.tolist()),
                                  np.uint8).reshape(len(idx), size)
             bits[idx] = classical_bits(arb[idx], extended, data, meter.stuffing)
-    return ts, arb | (ext.astype(np.int64) << 31), bits
+    return ts.tolist(), (arb | (ext.astype(np.int64) << 31)).tolist(), bits.tolist()

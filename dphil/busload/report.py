@@ -151,8 +151,6 @@ def _channel_chart(plt: Any, chans: list[dict[str, Any]], bitrate: float) -> Any
     ax.bar(names, [v if v > 0 else float("nan") for v in loads], color=colors)
     if any(v > 0 for v in loads):
         ax.set_yscale("log")
-        # one tick per decade: the unlabelled minor ticks cost half the drawing (12 ms each)
-        ax.yaxis.set_minor_locator(plt.NullLocator())
     for x, v in enumerate(loads):
         if v > 0:
             ax.annotate(f"{v:.3g}", (x, v), ha="center", va="bottom", fontsize=6,

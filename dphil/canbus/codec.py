@@ -114,8 +114,9 @@ class Codec:
     same keywords (timestamp, arbitration_id, is_extended_id, dlc, data): a writer that needs
     only the ID and the bytes saves the cost of a ``can.Message`` (the reference path still
     gives one).  ``content_key``: the key of the DBC content ``db`` was parsed from
-    (:func:`~dphil.canbus.dbcfile.load_dbc_keyed`): the code generated for it is then shared by
-    every codec of that content, not only by those of one database object.
+    (:func:`~dphil.canbus.dbcfile.load_dbc_keyed`), for a ``db`` exactly as parsed (unchanged:
+    :meth:`from_dbc` passes it): the code generated for it is then shared by every codec of
+    that content, not only by those of one database object.
     """
 
     def __init__(self, db: Any, max_delta: int = e2e.DEFAULT_MAX_DELTA,

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import threading
 import weakref
 from collections.abc import Callable, Hashable, Mapping
 from dataclasses import dataclass
@@ -185,9 +186,10 @@ class Compiled:
 _GENERATED: weakref.WeakKeyDictionary[Any, dict[int, Source]] = weakref.WeakKeyDictionary()
 
 #: the same by DBC file content (each codec of a file has its own copy of the database, so
-#: its messages are other objects), message name and max_delta; the oldest go first
-_BY_CONTENT: dict[tuple[Hashable, str, int], Source] = {}
+#: its messages are other objects), frame ID, message name and max_delta; the oldest go first
+_BY_CONTENT: dict[tuple[Hashable, int, str, int], Source] = {}
 _BY_CONTENT_KEEP = 1024
+_BY_CONTENT_LOCK = threading.Lock()
 
 
 def codec_message(spec: Any, ctx: Mapping[str, Any], max_delta: int,
@@ -203,14 +205,16 @@ def codec_message(spec: Any, ctx: Mapping[str, Any], max_delta: int,
 
 
 def _source(spec: Any, max_delta: int, content_key: Hashable | None) -> Source:
-    if content_key is not None:
-        key = (content_key, spec.name, max_delta)
-        src = _BY_CONTENT.get(key)
+    if content_key is not None:  # a DBC may name two messages alike: the ID tells them apart
+        key = (content_key, spec.frame_id, spec.name, max_delta)
+        with _BY_CONTENT_LOCK:
+            src = _BY_CONTENT.get(key)
         if src is None:
             src = _generate(spec, max_delta)
-            while len(_BY_CONTENT) >= _BY_CONTENT_KEEP:
-                _BY_CONTENT.pop(next(iter(_BY_CONTENT)), None)
-            _BY_CONTENT[key] = src
+            with _BY_CONTENT_LOCK:
+                while len(_BY_CONTENT) >= _BY_CONTENT_KEEP:
+                    del _BY_CONTENT[next(iter(_BY_CONTENT))]
+                _BY_CONTENT[key] = src
         return src
     per_delta = _GENERATED.setdefault(spec.cmsg, {})
     src = per_delta.get(max_delta)

@@ -272,9 +272,9 @@ def run_processes(sc: Scenario, opts: HilOptions, out: Path | None, progress: An
         elif isinstance(plant.proc, ForkedProcess):
             plant.proc.release()
         group.wait_ready([plant], timeout_s=opts.ready_wait_s())
-        meter, n = watch.monitor.meter, sc.run.n_steps
+        mon, n = watch.monitor, sc.run.n_steps  # its frames (the meter's wait for a block)
         group.wait_all(timeout_s=None, on_poll=None if progress is None else (
-            lambda: progress(min(n - 1, meter.frames // 9), n, meter.frames)))  # rough
+            lambda: progress(min(n - 1, mon.frames // 9), n, mon.frames)))  # rough
         wall = time.perf_counter() - t0
     except BaseException:
         stopped = group.stop()

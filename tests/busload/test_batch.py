@@ -43,7 +43,8 @@ def _frame(draw: st.DrawFn, t: float) -> can.Message:
 
 @st.composite
 def _frames(draw: st.DrawFn) -> list[can.Message]:
-    gaps = draw(st.lists(st.floats(0.0, 0.02), max_size=120))
+    # mostly forward, sometimes back: frames out of order, within the reorder margin or late
+    gaps = draw(st.lists(st.one_of(st.floats(-0.004, 0.01), st.floats(-0.5, 0.0)), max_size=160))
     t, out = 1.0, []
     for gap in gaps:
         t += gap
@@ -51,23 +52,53 @@ def _frames(draw: st.DrawFn) -> list[can.Message]:
     return out
 
 
-def _figures(meter: BusLoadMeter) -> tuple[str, int, int, int]:
+def _figures(meter: BusLoadMeter) -> tuple[str, int, int, int, int]:
+    late = meter.late_frames
     report = meter.report()
     return (json.dumps(report.data, sort_keys=True), meter.error_frames, meter.listener_errors,
-            meter.frames)
+            meter.frames, late)
+
+
+def _meter(stuffing: str, margin: int | None, meter_block: int) -> BusLoadMeter:
+    meter = BusLoadMeter(stuffing=stuffing, reorder_margin=margin)
+    meter.block_frames = meter_block  # small: the meter accounts many blocks of its own
+    return meter
 
 
 @given(frames=_frames(), block=st.integers(1, 40), stuffing=st.sampled_from(
-    ["exact", "worst", "none"]))
-@settings(max_examples=examples(120), deadline=None)
-def test_blocks_give_the_per_frame_figures(frames, block, stuffing):
-    one, blocks = BusLoadMeter(stuffing=stuffing), BusLoadMeter(stuffing=stuffing)
+    ["exact", "worst", "none"]), margin=st.sampled_from([None, 0, 2, 5]),
+       meter_block=st.sampled_from([1, 7, 16, 65536]))
+@settings(max_examples=examples(200), deadline=None)
+def test_blocks_give_the_per_frame_figures(frames, block, stuffing, margin, meter_block):
+    one = _meter(stuffing, margin, meter_block)
+    blocks = _meter(stuffing, margin, meter_block)
     batched = BlockMeter(blocks, block)
     for msg in frames:
         one.on_message_received(msg)
         batched.on_message_received(msg)
     batched.stop()
     assert _figures(blocks) == _figures(one)
+
+
+def test_blocks_end_where_the_meter_ends_them_frame_by_frame():
+    """Seeded streams a little out of order into a meter with small blocks: the meter's own
+    blocks (and so its late frames and reorder margin) end at the same frames either way."""
+    import random
+
+    for seed in range(60):
+        rnd = random.Random(seed)
+        one, blocks = _meter("exact", 4, 16), _meter("exact", 4, 16)
+        batched = BlockMeter(blocks, block=5)
+        t = 1.0
+        for _ in range(120):
+            t += rnd.uniform(-0.004, 0.01)
+            msg = (can.Message(timestamp=t, is_error_frame=True) if rnd.random() < 0.05 else
+                   can.Message(timestamp=t, arbitration_id=rnd.randrange(0x800),
+                               data=bytes(rnd.randrange(9))))
+            one.on_message_received(msg)
+            batched.on_message_received(msg)
+        batched.stop()
+        assert _figures(blocks) == _figures(one), seed
 
 
 def test_frames_wait_for_their_block_and_a_flush():

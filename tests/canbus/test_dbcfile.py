@@ -60,22 +60,41 @@ def test_missing_and_bad_files_fail_as_before(tmp_path: Path) -> None:
 
 
 def test_codecs_of_one_content_share_the_generated_code_and_an_edit_regenerates(
-        tmp_path: Path) -> None:
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     from dphil.canbus import compiled
 
+    made: list[str] = []
+    generate = compiled._generate
+    monkeypatch.setattr(compiled, "_generate",
+                        lambda spec, delta: made.append(spec.name) or generate(spec, delta))
     path = tmp_path / "a.dbc"
-    text = dbc_path().read_text()
+    text = dbc_path().read_text() + f'\nCM_ "{tmp_path}";\n'  # a content no test has had
     path.write_text(text)
     a = Codec.from_dbc(path)
-    kept = dict(compiled._BY_CONTENT)
+    assert "Cmd_p1" in made  # a content not seen before: generated
+    made.clear()
     b = Codec.from_dbc(path)
     assert a.db is not b.db and a.db.messages[0] is not b.db.messages[0]  # own databases
-    assert kept == compiled._BY_CONTENT and a.sources == b.sources  # nothing generated again
+    assert made == [] and a.sources == b.sources  # nothing generated again
     line = ' SG_ PitchRatio : 16|16@1- (3.051850947599719e-05,0) [-1|1] "" ECU1'
     assert text.count(line) >= 1
     coarser = line.replace("3.051850947599719e-05", "6.103701895199438e-05")
     path.write_text(text.replace(line, coarser, 1))
     c = Codec.from_dbc(path)  # a coarser pitch ratio (the same size): generated again
+    assert "Cmd_p1" in made
     assert c.sources["Cmd_p1"] != a.sources["Cmd_p1"] and "6.1037" in c.sources["Cmd_p1"]
     assert c.sources["Cmd_p2"] == a.sources["Cmd_p2"]
     assert Codec(c.db, compiled=True).sources == c.sources  # keyed by object, the same code
+
+
+def test_two_messages_of_one_name_get_their_own_code(tmp_path: Path) -> None:
+    """cantools takes a DBC naming two messages alike (it warns): each keeps its own ID."""
+    from dphil.protocol.messages import Command
+
+    path = tmp_path / "dup.dbc"
+    path.write_text(dbc_path().read_text().replace("BO_ 258 Cmd_p2:", "BO_ 258 Cmd_p1:", 1))
+    for _ in range(2):  # the second from the shared code
+        codec = Codec.from_dbc(path)
+        frames = {ch: codec.encode(Command(ch, 0.5)) for ch in ("p1", "p2")}
+        assert {ch: f.arbitration_id for ch, f in frames.items()} == {"p1": 0x101, "p2": 0x102}
+        assert frames["p1"].data != frames["p2"].data  # each with its own data ID in the CRC
