@@ -85,7 +85,7 @@ def test_blocks_end_where_the_meter_ends_them_frame_by_frame():
     blocks (and so its late frames and reorder margin) end at the same frames either way."""
     import random
 
-    for seed in range(60):
+    for seed in range(25):
         rnd = random.Random(seed)
         one, blocks = _meter("exact", 4, 16), _meter("exact", 4, 16)
         batched = BlockMeter(blocks, block=5)

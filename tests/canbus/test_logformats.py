@@ -11,10 +11,6 @@ import pytest
 from dphil.canbus.logformats import LOG_FORMATS, log_name
 from dphil.run.hil import HilOptions, run_hil
 
-# one worker runs this module's tests (--dist loadgroup), so that
-# `candump_run`'s HIL run is made once, not once per worker
-pytestmark = pytest.mark.xdist_group("test_logformats")
-
 
 def _frames(path):
     return [(m.arbitration_id, bytes(m.data)) for m in can.LogReader(str(path))

@@ -9,10 +9,6 @@ import pytest
 from dphil.cli.main import main
 from dphil.report.html import write_report
 
-# one worker runs this module's tests (--dist loadgroup), so that
-# `run_dir`'s simulation and figures is made once, not once per worker
-pytestmark = pytest.mark.xdist_group("test_html")
-
 
 @pytest.fixture(scope="module")
 def run_dir(tmp_path_factory):

@@ -15,10 +15,6 @@ from dphil.report.output import write_run
 from dphil.report.plots import MAX_POINTS, envelope, stride
 from dphil.run.sim import simulate
 
-# one worker runs this module's tests (--dist loadgroup), so that
-# the two simulations of `runs` is made once, not once per worker
-pytestmark = pytest.mark.xdist_group("test_output")
-
 
 @pytest.fixture(scope="module")
 def runs(paper):

@@ -11,10 +11,6 @@ from dphil.run.hil import HilOptions, frames_from_log, run_hil
 from dphil.run.sim import simulate
 from dphil.scenario import load_scenario
 
-# one worker runs this module's tests (--dist loadgroup), so that
-# the lockstep runs of `lockstep` is made once, not once per worker
-pytestmark = pytest.mark.xdist_group("test_hil")
-
 COMMAND_IDS = set(range(0x101, 0x108))
 
 

@@ -10,10 +10,6 @@ import pytest
 from dphil.cli.main import main
 from dphil.run.sweep import busload_pct, command_frame_bits, grid, pareto_front
 
-# one worker runs this module's tests (--dist loadgroup), so that
-# `cluster`, a Dask LocalCluster is made once, not once per worker
-pytestmark = pytest.mark.xdist_group("test_sweep")
-
 TINY = ["sweep", "--delta", "0.5,1.0", "--epsilon", "0.1", "--d", "0.1", "--seeds", "1",
         "--duration", "5", "--quiet"]
 
