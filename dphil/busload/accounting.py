@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import math
 import threading
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable
 from typing import Any, cast
 
 import can
@@ -151,14 +151,17 @@ class BusLoadMeter(can.Listener):
         bits = self.counter.classical(arbitration_id, is_extended, is_remote, dlc, data)
         self._append(timestamp, bits, self._keys.one(arbitration_id | is_extended << 31))
 
-    def add_counted(self, ts: Sequence[float], keys: Sequence[int], bits: Sequence[int]) -> None:
-        """Classical frames whose bits are counted already (timestamps and IDs in range; key
-        values ``arbitration_id | extended << 31``): what :meth:`add_classical` does after
-        counting, frame by frame, so that blocks are accounted at the same frames."""
+    def add_counted(self, timestamp: float, key: int, bits: int) -> None:
+        """Account one classical frame whose bits are counted already (key value
+        ``arbitration_id | extended << 31``): what :meth:`add_classical` does after counting,
+        so that blocks are accounted at the same frames (dphil.busload.batch)."""
+        if not -MAX_ABS_TIMESTAMP_S <= timestamp <= MAX_ABS_TIMESTAMP_S:  # also refuses NaN
+            raise ValueError(_range_error(timestamp))
+        if not (0 <= key < 1 << 32 and key & 0x7FFFFFFF <= (0x1FFFFFFF if key >> 31 else 0x7FF)
+                and 0 <= bits < 1 << 16):
+            raise ValueError(f"not a counted classical frame: key 0x{key:X}, {bits} bits")
         with self._lock:
-            one, append = self._keys.one, self._append
-            for t, key, n in zip(ts, keys, bits, strict=True):
-                append(t, n, one(key))
+            self._append(timestamp, bits, self._keys.one(key))
 
     def _append(self, timestamp: float, bits: int, key: int) -> None:
         pending = self._pending

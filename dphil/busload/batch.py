@@ -6,10 +6,10 @@ Why: the HIL monitor sees every frame of a run; counting a frame's stuff bits on
 microseconds, most of the monitor's time.  The figures are the meter's own per-frame ones,
 frame for frame, whatever the order of the timestamps (tests/busload/test_batch.py): the
 counted frames go to the meter one by one in arrival order (:meth:`BusLoadMeter.add_counted`,
-so its blocks end at the same frames), and any other frame (error, remote, CAN FD, a raw DLC
-above 8) first flushes what was gathered and then takes the meter's per-frame path.  A block
-with a timestamp or an ID out of range goes to the meter frame by frame, so each bad frame is
-counted as before.
+so that its blocks end at the same frames; what is saved is the stuffing, counted for the
+block), and any other frame (error, remote, CAN FD, a raw DLC above 8) first flushes what was
+gathered and then takes the meter's per-frame path.  A block with a timestamp or an ID out of
+range goes to the meter frame by frame, so each bad frame is counted as before.
 """
 
 from __future__ import annotations
@@ -45,19 +45,34 @@ class BlockMeter(can.Listener):
             self.flush()
 
     def flush(self) -> None:
-        """Account the frames gathered."""
-        frames, self._frames = self._frames, []
+        """Account the frames gathered.  If a KeyboardInterrupt stops it, the frames not yet
+        accounted wait for the next flush (none is lost or counted twice, but for the one
+        being accounted when it lands)."""
+        frames = self._frames
         if not frames:
             return
         try:
             columns = _columns(frames, self.meter)
         except Exception:  # the per-frame path names and counts what is wrong
             columns = None
-        if columns is None:
-            for msg in frames:
-                self.meter.on_message_received(msg)
-            return
-        self.meter.add_counted(*columns)
+        done = 0
+        try:
+            if columns is not None:
+                add = self.meter.add_counted
+                for t, key, bits in zip(*columns, strict=True):
+                    add(t, key, bits)
+                    done += 1
+        except Exception:  # not expected (checked above): the rest frame by frame
+            pass
+        finally:
+            del frames[:done]
+        done = 0
+        try:
+            while done < len(frames):  # the meter's own path, which never raises
+                self.meter.on_message_received(frames[done])
+                done += 1
+        finally:
+            del frames[:done]
 
     def on_error(self, exc: Exception) -> None:
         self.meter.on_error(exc)

@@ -272,7 +272,7 @@ def run_processes(sc: Scenario, opts: HilOptions, out: Path | None, progress: An
         elif isinstance(plant.proc, ForkedProcess):
             plant.proc.release()
         group.wait_ready([plant], timeout_s=opts.ready_wait_s())
-        mon, n = watch.monitor, sc.run.n_steps  # its frames (the meter's wait for a block)
+        mon, n = watch.monitor, sc.run.n_steps  # the monitor's count (the meter's lags a block)
         group.wait_all(timeout_s=None, on_poll=None if progress is None else (
             lambda: progress(min(n - 1, mon.frames // 9), n, mon.frames)))  # rough
         wall = time.perf_counter() - t0

@@ -7,6 +7,7 @@ import json
 import math
 
 import can
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -114,3 +115,46 @@ def test_frames_wait_for_their_block_and_a_flush():
     batched.on_message_received(msgs[3])
     batched.on_message_received(can.Message(timestamp=1.05, is_error_frame=True))
     assert meter.frames == 4 and meter.error_frames == 1  # another kind flushes first
+
+
+def _plain(n: int) -> list[can.Message]:
+    return [can.Message(timestamp=1.0 + i * 0.001, arbitration_id=0x100 + i % 9,
+                        is_extended_id=i % 5 == 0, data=bytes([i & 0xFF] * (i % 9)))
+            for i in range(n)]
+
+
+def test_valid_frames_take_the_counted_path_not_the_per_frame_one():
+    one, blocks = BusLoadMeter(), BusLoadMeter()
+    per_frame = []
+    blocks.on_message_received = per_frame.append  # type: ignore[method-assign]
+    batched = BlockMeter(blocks, block=64)
+    for msg in _plain(500):
+        one.on_message_received(msg)
+        batched.on_message_received(msg)
+    batched.stop()
+    assert per_frame == [] and blocks.frames == 500  # every frame counted a block at a time
+    assert _figures(blocks) == _figures(one)
+
+
+def test_an_interrupt_inside_a_block_loses_no_frame():
+    one, blocks = BusLoadMeter(), BusLoadMeter()
+    add, calls = blocks.add_counted, [0]
+
+    def interrupted(*frame: object) -> None:
+        calls[0] += 1
+        if calls[0] == 4:
+            raise KeyboardInterrupt  # before the 4th frame is accounted
+        add(*frame)  # type: ignore[arg-type]
+
+    blocks.add_counted = interrupted  # type: ignore[method-assign]
+    batched = BlockMeter(blocks, block=10)
+    msgs = _plain(10)
+    for msg in msgs[:9]:
+        batched.on_message_received(msg)
+    with pytest.raises(KeyboardInterrupt):
+        batched.on_message_received(msgs[9])  # the block is full: flushed, and cut short
+    assert blocks.frames == 3
+    batched.stop()  # the other 7 now
+    for msg in msgs:
+        one.on_message_received(msg)
+    assert _figures(blocks) == _figures(one)

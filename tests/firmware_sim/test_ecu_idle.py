@@ -113,3 +113,31 @@ def test_an_nmt_stop_ramps_to_neutral_with_no_traffic(ramp_per_s):
             frames.append(ecu.step(k))
         runs.append((frames, list(ecu.events), ecu.trace["u_p"].tobytes()))
     assert runs[0] == runs[1]
+
+
+def test_a_stop_while_the_quiet_rows_are_written_leaves_them_to_finish():
+    """Ctrl-C lands inside the slice writes of the quiet rows: finish() writes them all."""
+    import numpy as np
+
+    class Interrupting(np.ndarray):
+        armed = True
+
+        def __setitem__(self, key, value):
+            if Interrupting.armed and isinstance(key, slice):
+                Interrupting.armed = False
+                raise KeyboardInterrupt
+            super().__setitem__(key, value)
+
+    ecu = ThrusterEcu(3, TUNNEL, ProtocolParams(), 0.01, WatchdogParams(controller_timeout_s=60.0))
+    ecu.start(300)
+    ecu.trace["u_p"] = ecu.trace["u_p"].view(Interrupting)
+    ecu.handle(Command("p3", 0.5))
+    done = 0
+    with pytest.raises(KeyboardInterrupt):
+        for k in range(300):
+            ecu.step(k)
+            done = k + 1
+    assert not Interrupting.armed and 0 < done < 300  # stopped in the step after a quiet run
+    ecu.finish(300)
+    rows = {name: np.asarray(a)[:done] for name, a in ecu.trace.items()}
+    assert all(np.isfinite(a).all() for a in rows.values()), done  # every step done has its row
