@@ -8,8 +8,8 @@ frame for frame, whatever the order of the timestamps (tests/busload/test_batch.
 counted frames go to the meter one by one in arrival order (:meth:`BusLoadMeter.add_counted`,
 so that its blocks end at the same frames; what is saved is the stuffing, counted for the
 block), and any other frame (error, remote, CAN FD, a raw DLC above 8) first flushes what was
-gathered and then takes the meter's per-frame path.  A block with a timestamp or an ID out of
-range goes to the meter frame by frame, so each bad frame is counted as before.
+gathered and then takes the meter's per-frame path, as does a frame whose timestamp or ID is
+out of range, so that each bad frame is counted as before.
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ from __future__ import annotations
 import can
 import numpy as np
 
-from dphil.busload.accounting import MAX_ABS_TIMESTAMP_S, BusLoadMeter
+from dphil.busload.accounting import BusLoadMeter
 from dphil.busload.vbits import classical_bits
 
 __all__ = ["BlockMeter"]
@@ -52,27 +52,24 @@ class BlockMeter(can.Listener):
         if not frames:
             return
         try:
-            columns = _columns(frames, self.meter)
-        except Exception:  # the per-frame path names and counts what is wrong
-            columns = None
+            ts, keys, bits = _columns(frames, self.meter)
+        except Exception:  # frames the vectorised path cannot take: the meter's own path
+            ts, keys, bits = [], [], []
         done = 0
         try:
-            if columns is not None:
-                add = self.meter.add_counted
-                for t, key, bits in zip(*columns, strict=True):
-                    add(t, key, bits)
-                    done += 1
-        except Exception:  # not expected (checked above): the rest frame by frame
-            pass
+            for i, msg in enumerate(frames):
+                if i >= len(ts) or not self._counted(ts[i], keys[i], bits[i]):
+                    self.meter.on_message_received(msg)  # it names and counts what is wrong
+                done = i + 1
         finally:
             del frames[:done]
-        done = 0
+
+    def _counted(self, timestamp: float, key: int, bits: int) -> bool:
         try:
-            while done < len(frames):  # the meter's own path, which never raises
-                self.meter.on_message_received(frames[done])
-                done += 1
-        finally:
-            del frames[:done]
+            self.meter.add_counted(timestamp, key, bits)
+        except ValueError:  # a timestamp or an ID out of range (refused before anything)
+            return False
+        return True
 
     def on_error(self, exc: Exception) -> None:
         self.meter.on_error(exc)
@@ -82,17 +79,14 @@ class BlockMeter(can.Listener):
 
 
 def _columns(frames: list[can.Message], meter: BusLoadMeter) -> tuple[
-        list[float], list[int], list[int]] | None:
-    """(timestamps, key values, bits) of classical data frames, in their order; None if a
-    timestamp or an ID is out of range."""
+        list[float], list[int], list[int]]:
+    """(timestamps, key values, bits) of classical data frames, in their order (unchecked:
+    :meth:`BusLoadMeter.add_counted` refuses a timestamp or an ID out of range)."""
     n = len(frames)
     ts = np.fromiter((float(m.timestamp or 0.0) for m in frames), np.float64, n)
     arb = np.fromiter((m.arbitration_id for m in frames), np.int64, n)
     ext = np.fromiter((bool(m.is_extended_id) for m in frames), np.bool_, n)
     length = np.fromiter((len(m.data) for m in frames), np.int64, n)
-    if not bool(np.all(np.abs(ts) <= MAX_ABS_TIMESTAMP_S)) or bool(
-            np.any((arb < 0) | (arb > np.where(ext, 0x1FFFFFFF, 0x7FF)))):
-        return None
     bits = np.empty(n, np.int64)
     for extended in (False, True):
         for size in np.unique(length[ext == extended]).tolist():

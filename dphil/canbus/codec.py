@@ -182,7 +182,8 @@ class Codec:
         except Exception as exc:
             raise DbcError(f"{path}: not a valid DBC: {' '.join(str(exc).split())}") from exc
         try:
-            return cls(db, **{"content_key": key, **kwargs})
+            kwargs.setdefault("content_key", key)
+            return cls(db, **kwargs)
         except DbcError as exc:  # a signal dphil cannot use: name the file too
             raise DbcError(f"{path}: {exc}") from None
 

@@ -163,12 +163,14 @@ class PlantNode(Node):
                                      f"finite at t = {k * self.dt:g} s (step {k}): "
                                      f"{[float(v) for v in ship.state]}")
             if j < n:
-                self._add(self._forces, j, (*tau, *d, *self.thrust))
+                assert self._forces is not None  # allocated with the trace
+                self._forces.put(j, (*tau, *d, *self.thrust))
         if k >= self._next_edge:  # a thruster lost or regained from t_k on
             self._outage_edges(k)
         x, y, psi, u, v, r = ship.state
         if k < n:
-            self._add(self._states, k, (x, y, psi, u, v, r))
+            assert self._states is not None
+            self._states.put(k, (x, y, psi, u, v, r))
         out: list[Message] = []
         if k % self._meas_every == 0:
             if self.sensors is not None:  # the fix, with the sensors' errors
@@ -184,13 +186,6 @@ class PlantNode(Node):
         if k % self._hb_every == 0:
             out.append(self._heartbeat)
         return out
-
-    @staticmethod
-    def _add(rows: TraceRows | None, k: int, row: tuple[float, ...]) -> None:
-        assert rows is not None  # a trace is allocated when _trace_n > 0
-        if len(rows.rows) >= rows.block or (rows.rows and k != rows.k0 + len(rows.rows)):
-            rows.flush()  # a full block, or not the step after the last row (a gap)
-        rows.add(k, row)
 
     def finish(self, n_steps: int) -> None:
         """Record tau for the last step done (integrated by no further step): step

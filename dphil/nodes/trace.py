@@ -41,6 +41,14 @@ class TraceRows:
             self.lag_valid = lag_valid
         self.rows.append(row)
 
+    def put(self, k: int, row: tuple[float, ...]) -> None:
+        """:meth:`add` the row of step ``k``, first writing what was collected if the block is
+        full or ``k`` does not follow the last row (a gap)."""
+        rows = self.rows
+        if len(rows) >= self.block or (rows and k != self.k0 + len(rows)):
+            self.flush()
+        self.add(k, row)
+
     def flush(self) -> None:
         """Write the collected rows into the arrays."""
         rows = self.rows
