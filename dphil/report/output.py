@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import csv
 import zipfile
-from collections.abc import Mapping
+import zlib
+from collections.abc import Callable, Mapping
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -24,6 +25,13 @@ __all__ = ["write_json", "write_run", "write_timeseries"]
 #: Compression of timeseries.npz: float traces barely compress (9.1 MB of 20 MB for the
 #: paper's 300 s at zlib's default level), and the fastest level keeps nearly all of it.
 NPZ_COMPRESSLEVEL = 1
+#: A member whose sample (SAMPLE_PARTS pieces of SAMPLE_BYTES in all, spread over it) deflates
+#: to more than STORE_RATIO of its size is stored as it is: the noisy float traces (omega, nu,
+#: d_w, ...: 7 of the paper's 20 MB) deflate to 95 %, and deflating them was half the time of
+#: writing the archive (np.load reads either kind).
+SAMPLE_BYTES = 1 << 16
+SAMPLE_PARTS = 8
+STORE_RATIO = 0.9
 #: Bytes copied at a time into timeseries.npz (a run of any length needs no more memory).
 CHUNK_BYTES = 1 << 22
 
@@ -48,13 +56,42 @@ def write_timeseries(res: RunResult, path: Path) -> None:
                 np.lib.format.write_array(fh, moving, allow_pickle=False)
             del moving
         for key in traces:
-            name = key.replace(".", "__") + ".npy"
-            with zf.open(name, "w", force_zip64=True) as fh:
-                if isinstance(traces, TraceFiles):
-                    traces.copy_to(key, fh, CHUNK_BYTES)
-                else:
-                    np.lib.format.write_array(fh, np.asanyarray(traces[key]),
-                                              allow_pickle=False)
+            _write_trace(zf, traces, key)
+
+
+def _write_trace(zf: zipfile.ZipFile, traces: Mapping[str, np.ndarray], key: str) -> None:
+    """Trace ``key`` into ``zf`` as ``node__column.npy``, deflated only if it deflates."""
+    name = key.replace(".", "__") + ".npy"
+    if isinstance(traces, TraceFiles):
+        arr = None
+        sample = spread_sample(lambda a, n: traces.read_at(key, a, n), traces.size(key))
+    else:
+        arr = np.asanyarray(traces[key])
+        data = memoryview(np.ascontiguousarray(arr)).cast("B")
+        sample = spread_sample(lambda a, n: bytes(data[a:a + n]), len(data))
+    zf.compression = zipfile.ZIP_DEFLATED if deflates(sample) else zipfile.ZIP_STORED
+    with zf.open(name, "w", force_zip64=True) as fh:
+        if arr is None:
+            assert isinstance(traces, TraceFiles)
+            traces.copy_to(key, fh, CHUNK_BYTES)
+        else:
+            np.lib.format.write_array(fh, arr, allow_pickle=False)
+
+
+def deflates(sample: bytes) -> bool:
+    """Whether bytes like ``sample`` are worth deflating (to at most STORE_RATIO of their size
+    at NPZ_COMPRESSLEVEL)."""
+    return len(zlib.compress(sample, NPZ_COMPRESSLEVEL)) <= STORE_RATIO * len(sample)
+
+
+def spread_sample(read_at: Callable[[int, int], bytes], size: int) -> bytes:
+    """SAMPLE_PARTS pieces of ``size`` bytes (``read_at(offset, n)``), evenly spread, in all
+    SAMPLE_BYTES (or everything, if that is less)."""
+    if size <= SAMPLE_BYTES:
+        return read_at(0, size)
+    part = SAMPLE_BYTES // SAMPLE_PARTS
+    gap = (size - part) // (SAMPLE_PARTS - 1)
+    return b"".join(read_at(i * gap, part) for i in range(SAMPLE_PARTS))
 
 
 def write_run(res: RunResult, out: Path, plots: bool = True,

@@ -44,6 +44,19 @@ class TraceFiles(Mapping[str, np.ndarray]):
             fh.seek(0)
             shutil.copyfileobj(fh, dst, chunk_bytes)
 
+    def read_at(self, key: str, offset: int, nbytes: int) -> bytes:
+        """Up to ``nbytes`` of column ``key``'s ``.npy`` bytes (header and data) from
+        ``offset``."""
+        with self._lock:
+            fh = self._files[key]
+            fh.seek(offset)
+            return fh.read(nbytes)
+
+    def size(self, key: str) -> int:
+        """Bytes of column ``key``'s ``.npy`` (header and data)."""
+        with self._lock:
+            return os.fstat(self._files[key].fileno()).st_size
+
     def __getitem__(self, key: str) -> np.ndarray:
         with self._lock:
             fh = self._files[key]

@@ -51,6 +51,62 @@ def test_timeseries_npz_equals_numpy_savez(runs, tmp_path):
             assert a[name].tobytes() == b[name].tobytes(), name
 
 
+def test_noisy_traces_are_stored_and_the_others_deflated(runs, tmp_path):
+    import zipfile
+    import zlib
+
+    disk, mem = runs
+    write_run(disk, tmp_path / "disk", plots=False)
+    write_run(mem, tmp_path / "mem", plots=False)
+    for d in ("disk", "mem"):
+        with zipfile.ZipFile(tmp_path / d / "timeseries.npz") as zf:
+            infos = zf.infolist()
+            kinds = {i.filename: i.compress_type for i in infos}
+            # the velocities are noise to deflate; an ECU's piecewise-constant pitch is not
+            assert kinds["plant__nu.npy"] == zipfile.ZIP_STORED, d
+            assert kinds["ecu1__v_p.npy"] == zipfile.ZIP_DEFLATED, d
+            for i in infos:  # the sample's verdict holds for the whole member
+                whole = len(zlib.compress(zf.read(i), 1)) / i.file_size
+                if i.compress_type == zipfile.ZIP_STORED:
+                    assert whole > 0.85 and i.compress_size == i.file_size, (d, i.filename)
+                else:
+                    assert i.compress_size / i.file_size < 0.95, (d, i.filename)
+    with zipfile.ZipFile(tmp_path / "disk" / "timeseries.npz") as a, \
+            zipfile.ZipFile(tmp_path / "mem" / "timeseries.npz") as b:
+        assert [(i.filename, i.compress_type) for i in a.infolist()] == \
+            [(i.filename, i.compress_type) for i in b.infolist()]
+
+
+@given(st.integers(0, 300_000))
+def test_spread_sample_takes_evenly_spread_pieces(size):
+    from dphil.report.output import SAMPLE_BYTES, SAMPLE_PARTS, spread_sample
+
+    data = bytes(i % 251 for i in range(size))
+    reads: list[tuple[int, int]] = []
+
+    def read_at(a: int, n: int) -> bytes:
+        reads.append((a, n))
+        return data[a:a + n]
+
+    sample = spread_sample(read_at, size)
+    if size <= SAMPLE_BYTES:
+        assert sample == data
+    else:
+        assert len(sample) == SAMPLE_BYTES and len(reads) == SAMPLE_PARTS
+        assert reads[0][0] == 0 and reads[-1][0] + reads[-1][1] <= size
+        assert reads[-1][0] + reads[-1][1] > size - SAMPLE_BYTES // SAMPLE_PARTS - SAMPLE_PARTS
+        assert sample == b"".join(data[a:a + n] for a, n in reads)
+
+
+def test_deflates_decides_by_the_sample():
+    from dphil.report.output import deflates
+
+    rng = np.random.default_rng(0)
+    assert not deflates(rng.standard_normal(8192).tobytes())
+    assert deflates(np.zeros(8192).tobytes())
+    assert not deflates(b"")
+
+
 @given(st.integers(1, 50_000), st.integers(0, 2**32 - 1))
 def test_envelope_keeps_extremes_and_ends(n, seed):
     rng = np.random.default_rng(seed)
