@@ -67,8 +67,8 @@ def _write_trace(zf: zipfile.ZipFile, traces: Mapping[str, np.ndarray], key: str
         sample = spread_sample(lambda a, n: traces.read_at(key, a, n), traces.size(key))
     else:
         arr = np.asanyarray(traces[key])
-        data = memoryview(np.ascontiguousarray(arr)).cast("B")
-        sample = spread_sample(lambda a, n: bytes(data[a:a + n]), len(data))
+        data = np.ascontiguousarray(arr).reshape(-1).view(np.uint8)
+        sample = spread_sample(lambda a, n: data[a:a + n].tobytes(), data.size)
     zf.compression = zipfile.ZIP_DEFLATED if deflates(sample) else zipfile.ZIP_STORED
     with zf.open(name, "w", force_zip64=True) as fh:
         if arr is None:
