@@ -27,6 +27,21 @@ def _version() -> str:
         return "unknown (not installed)"
 
 
+class _VersionAction(argparse.Action):
+    """``--version``: argparse's version action, with the version looked up only when asked
+    (importlib.metadata costs 20-30 ms of every command's start otherwise)."""
+
+    def __init__(self, option_strings: list[str], dest: str = argparse.SUPPRESS,
+                 default: str = argparse.SUPPRESS, help: str | None = None) -> None:
+        super().__init__(option_strings=option_strings, dest=dest, default=default, nargs=0,
+                         help=help or "show program's version number and exit")
+
+    def __call__(self, parser: argparse.ArgumentParser, namespace: argparse.Namespace,
+                 values: Any, option_string: str | None = None) -> None:
+        print(f"dphil {_version()}")  # to stdout, as argparse's own
+        parser.exit()
+
+
 def _chosen(argv: list[str]) -> str | None:
     """The subcommand ``argv`` names (its first word, if it is one), else None (also for a
     help or version option before it: the top-level help lists every subcommand)."""
@@ -46,7 +61,7 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
         prog="dphil",
         description="HIL bridge over CAN for DP ships with self-triggered thruster channels.",
     )
-    parser.add_argument("--version", action="version", version=f"dphil {_version()}")
+    parser.add_argument("--version", action=_VersionAction)
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name in SUBCOMMANDS if only is None else (only,):
         try:
@@ -131,6 +146,12 @@ def console_main() -> int:
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # no error at exit
         rc = 0
     ignore_stop_signals()
+    # the interpreter's last collection at exit would walk every object the command made
+    # (0.1 s after a 300-s simulation); nothing needs it: the outputs are closed, and the
+    # finalizers of temporary files run from atexit, which frozen objects do not skip
+    import gc
+
+    gc.freeze()
     return rc
 
 

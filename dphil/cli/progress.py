@@ -5,8 +5,10 @@ from __future__ import annotations
 import sys
 import time
 from collections.abc import Callable
+from typing import TYPE_CHECKING
 
-from tqdm import tqdm
+if TYPE_CHECKING:
+    from tqdm import tqdm
 
 
 def progress_bar(dt_s: float, enabled: bool = True,
@@ -14,6 +16,8 @@ def progress_bar(dt_s: float, enabled: bool = True,
     """A ``(step, n_steps, frames)`` callback and a close function; no-ops when disabled."""
     if not enabled or (not sys.stderr.isatty() and not _force()):
         return (lambda k, n, f: None), (lambda: None)
+    from tqdm import tqdm  # here: importing it costs 35 ms of a start (importlib.metadata)
+
     bar: dict[str, tqdm] = {}
     t0 = time.perf_counter()
 

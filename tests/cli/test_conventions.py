@@ -158,6 +158,16 @@ def test_a_subcommand_imports_only_its_own_module(tmp_path, capsys):
         assert all(name in out for name in SUBCOMMANDS), (argv, out)
 
 
+def test_a_quiet_run_imports_no_progress_bar_and_no_package_metadata(tmp_path):
+    """tqdm (35 ms of a start, with importlib.metadata) only for a bar that is drawn; the
+    version only for --version."""
+    code = ("import sys; from dphil.cli import main as m; "
+            "m._version = lambda: sys.exit(99); "
+            f"rc = m.main(['simulate', '--duration', '0.05', '-q', '--no-plots', '--no-bus-log', "
+            f"'--out', {str(tmp_path)!r}]); sys.exit(10 * rc + ('tqdm' in sys.modules))")
+    assert subprocess.run([sys.executable, "-c", code]).returncode == 0
+
+
 def test_a_file_that_cannot_be_written_is_one_line(tmp_path):
     """Disk full (here /dev/full in place of a figure): one line naming it, exit 1."""
     out = tmp_path / "run"
