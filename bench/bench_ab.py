@@ -13,7 +13,9 @@ Measurements (each a short workload of the paper scenario):
 * ``loop``: the in-process simulation loop of a 60-s run (``simulate().wall_s``), min of 5;
 * ``hil``: HIL lockstep on the in-process bus, 60 s, the loop only (``run.wall_s``), min of 4;
 * ``hil-setup``: HIL of 0.1 s, the whole ``run_hil`` call (bus, codecs, monitor), min of 5;
-* ``tap``: the bus.log tap per frame (four messages of the paper's mix), min of 15.
+* ``tap``: the bus.log tap per frame (four messages of the paper's mix), min of 15;
+* ``command``: the whole ``dphil simulate`` of the 300-s paper scenario (bus.log,
+  timeseries.npz, figures, report.html: a fresh interpreter's start to its exit), min of 3.
 """
 
 from __future__ import annotations
@@ -35,6 +37,16 @@ if what == "loop":
     from dphil.run.sim import simulate
     sc = load_scenario("paper", ["run.duration_s=60"])
     print(min(simulate(sc, "self").wall_s for _ in range(5)))
+elif what == "command":
+    import subprocess
+    best = float("inf")
+    for _ in range(3):
+        out = tempfile.mkdtemp()
+        t = time.perf_counter()
+        subprocess.run([sys.executable, "-m", "dphil", "simulate", "--out", out, "-q"],
+                       check=True)
+        best = min(best, time.perf_counter() - t)
+    print(best)
 elif what in ("hil", "hil-setup"):
     from dphil.run.hil import HilOptions, run_hil
     sc = load_scenario("paper", ["run.duration_s=" + ("60" if what == "hil" else "0.1")])
@@ -60,7 +72,7 @@ else:
     print(min(timeit.repeat(run, number=1, repeat=15)) / 4000)
 '''
 
-NAMES = ("loop", "hil", "hil-setup", "tap")
+NAMES = ("loop", "hil", "hil-setup", "tap", "command")
 
 
 def measure(tree: Path, what: str) -> float:
