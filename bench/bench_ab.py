@@ -41,11 +41,11 @@ elif what == "command":
     import subprocess
     best = float("inf")
     for _ in range(3):
-        out = tempfile.mkdtemp()
-        t = time.perf_counter()
-        subprocess.run([sys.executable, "-m", "dphil", "simulate", "--out", out, "-q"],
-                       check=True)
-        best = min(best, time.perf_counter() - t)
+        with tempfile.TemporaryDirectory() as out:
+            t = time.perf_counter()
+            subprocess.run([sys.executable, "-m", "dphil", "simulate", "--out", out, "-q"],
+                           check=True)
+            best = min(best, time.perf_counter() - t)
     print(best)
 elif what in ("hil", "hil-setup"):
     from dphil.run.hil import HilOptions, run_hil

@@ -38,7 +38,13 @@ class _VersionAction(argparse.Action):
 
     def __call__(self, parser: argparse.ArgumentParser, namespace: argparse.Namespace,
                  values: Any, option_string: str | None = None) -> None:
-        print(f"dphil {_version()}")  # to stdout, as argparse's own
+        try:
+            print(f"dphil {_version()}", flush=True)  # to stdout, as argparse's own
+        except BrokenPipeError:  # `dphil --version | true`: console_main's quiet exit
+            raise
+        except OSError as exc:  # a full disk, say: one line, not a traceback
+            parser.exit(1, f"dphil: --version: cannot write to standard output: "
+                           f"{exc.strerror or exc}\n")
         parser.exit()
 
 
@@ -147,8 +153,10 @@ def console_main() -> int:
         rc = 0
     ignore_stop_signals()
     # the interpreter's last collection at exit would walk every object the command made
-    # (0.1 s after a 300-s simulation); nothing needs it: the outputs are closed, and the
-    # finalizers of temporary files run from atexit, which frozen objects do not skip
+    # (0.1 s after a 300-s simulation).  Frozen, an object in a reference cycle is not
+    # finalized at exit: nothing of dphil's relies on that (its outputs are closed, and its
+    # temporary files and directories go by weakref.finalize or atexit, which still run;
+    # tests/cli/test_conventions.py checks that a command leaves no open file in cyclic garbage)
     import gc
 
     gc.freeze()

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import io
 import zipfile
 import zlib
 from collections.abc import Callable, Mapping
@@ -60,22 +61,47 @@ def write_timeseries(res: RunResult, path: Path) -> None:
 
 
 def _write_trace(zf: zipfile.ZipFile, traces: Mapping[str, np.ndarray], key: str) -> None:
-    """Trace ``key`` into ``zf`` as ``node__column.npy``, deflated only if it deflates."""
+    """Trace ``key`` into ``zf`` as ``node__column.npy``, deflated only if it deflates (the
+    sample is of the member's bytes, header and data, whether the trace is on disk or not:
+    the same run gives the same archive either way)."""
     name = key.replace(".", "__") + ".npy"
     if isinstance(traces, TraceFiles):
         arr = None
         sample = spread_sample(lambda a, n: traces.read_at(key, a, n), traces.size(key))
     else:
         arr = np.asanyarray(traces[key])
-        data = np.ascontiguousarray(arr).reshape(-1).view(np.uint8)
-        sample = spread_sample(lambda a, n: data[a:a + n].tobytes(), data.size)
+        sample = spread_sample(*_npy_reader(arr))
     zf.compression = zipfile.ZIP_DEFLATED if deflates(sample) else zipfile.ZIP_STORED
-    with zf.open(name, "w", force_zip64=True) as fh:
-        if arr is None:
-            assert isinstance(traces, TraceFiles)
-            traces.copy_to(key, fh, CHUNK_BYTES)
-        else:
-            np.lib.format.write_array(fh, arr, allow_pickle=False)
+    try:
+        with zf.open(name, "w", force_zip64=True) as fh:
+            if arr is None:
+                assert isinstance(traces, TraceFiles)
+                traces.copy_to(key, fh, CHUNK_BYTES)
+            else:
+                np.lib.format.write_array(fh, arr, allow_pickle=False)
+    finally:
+        zf.compression = zipfile.ZIP_DEFLATED  # the archive's default for what follows
+
+
+def _npy_reader(arr: np.ndarray) -> tuple[Callable[[int, int], bytes], int]:
+    """(``read_at(offset, n)``, size) over the bytes ``arr`` has as an ``.npy`` (header, then
+    its elements in the header's order), copying only the elements read."""
+    buf = io.BytesIO()
+    header = np.lib.format.header_data_from_array_1_0(arr)
+    np.lib.format.write_array_header_1_0(buf, header)
+    head, item = buf.getvalue(), max(1, arr.itemsize)
+    elements = arr.T if header["fortran_order"] else arr  # as write_array writes them
+
+    def read_at(a: int, n: int) -> bytes:
+        out = head[a:a + n]
+        d0, d1 = max(0, a - len(head)), a + n - len(head)
+        if d1 > d0:
+            i0 = d0 // item
+            out += np.asarray(elements.flat[i0:-(-d1 // item)]).tobytes()[d0 - i0 * item:
+                                                                     d1 - i0 * item]
+        return out
+
+    return read_at, len(head) + arr.size * item
 
 
 def deflates(sample: bytes) -> bool:

@@ -158,14 +158,47 @@ def test_a_subcommand_imports_only_its_own_module(tmp_path, capsys):
         assert all(name in out for name in SUBCOMMANDS), (argv, out)
 
 
-def test_a_quiet_run_imports_no_progress_bar_and_no_package_metadata(tmp_path):
-    """tqdm (35 ms of a start, with importlib.metadata) only for a bar that is drawn; the
-    version only for --version."""
+def test_a_quiet_run_imports_no_progress_bar_and_looks_up_no_version(tmp_path):
+    """tqdm only for a bar that is drawn; the package version only for --version."""
     code = ("import sys; from dphil.cli import main as m; "
             "m._version = lambda: sys.exit(99); "
             f"rc = m.main(['simulate', '--duration', '0.05', '-q', '--no-plots', '--no-bus-log', "
             f"'--out', {str(tmp_path)!r}]); sys.exit(10 * rc + ('tqdm' in sys.modules))")
     assert subprocess.run([sys.executable, "-c", code]).returncode == 0
+
+
+GARBAGE = """
+import gc, io, sys, types
+from dphil.cli.main import main
+rc = main(sys.argv[1:])
+def live(o):  # what a finalizer would still have to close or finish (not memory buffers)
+    return ((isinstance(o, io.IOBase) and not isinstance(o, (io.BytesIO, io.StringIO))
+             and not o.closed)
+            or (isinstance(o, types.GeneratorType) and o.gi_frame is not None))
+before = {id(o) for o in gc.get_objects() if live(o)}
+gc.set_debug(gc.DEBUG_SAVEALL)  # the unreachable cycles, kept (their finalizers have run)
+gc.collect()
+bad = [repr(o)[:80] for o in gc.garbage if id(o) in before]
+print(rc, bad)
+sys.exit(10 * rc + bool(bad))
+"""
+
+
+@pytest.mark.parametrize("argv", [["simulate", "--duration", "2"], ["hil", "--duration", "1"]])
+def test_a_command_leaves_no_open_file_in_cyclic_garbage(tmp_path, argv):
+    """What console_main's gc.freeze() would leave unfinalized at exit: nothing that holds
+    output (an open file, a generator inside a ``with``)."""
+    res = subprocess.run([sys.executable, "-c", GARBAGE, *argv, "-q", "--out", str(tmp_path)],
+                         capture_output=True, text=True)
+    assert res.returncode == 0, res.stdout + res.stderr
+
+
+def test_version_to_a_full_disk_is_one_line():
+    res = subprocess.run(f"{sys.executable} -m dphil --version > /dev/full", shell=True,
+                         capture_output=True, text=True)
+    assert res.returncode == 1 and "Traceback" not in res.stderr, res.stderr
+    assert res.stderr.strip().splitlines() == [
+        "dphil: --version: cannot write to standard output: No space left on device"]
 
 
 def test_a_file_that_cannot_be_written_is_one_line(tmp_path):

@@ -5,6 +5,7 @@ from __future__ import annotations
 import io
 import subprocess
 import sys
+from itertools import pairwise
 
 import numpy as np
 import pytest
@@ -94,8 +95,38 @@ def test_spread_sample_takes_evenly_spread_pieces(size):
     else:
         assert len(sample) == SAMPLE_BYTES and len(reads) == SAMPLE_PARTS
         assert reads[0][0] == 0 and reads[-1][0] + reads[-1][1] <= size
+        gaps = {b[0] - a[0] for a, b in pairwise(reads)}
+        assert len(gaps) == 1 and all(n == SAMPLE_BYTES // SAMPLE_PARTS for _, n in reads)
         assert reads[-1][0] + reads[-1][1] > size - SAMPLE_BYTES // SAMPLE_PARTS - SAMPLE_PARTS
         assert sample == b"".join(data[a:a + n] for a, n in reads)
+
+
+@pytest.mark.parametrize("duration_s", [0.02, 0.5, 1.0, 5.0])
+def test_a_run_on_disk_and_in_memory_give_the_same_archive(paper, tmp_path, duration_s):
+    from dphil.report.output import write_timeseries
+
+    for stream in (True, False):
+        res = simulate(paper, "self", duration_s=duration_s, seed=2, stream_traces=stream)
+        write_timeseries(res, tmp_path / f"{stream}.npz")
+    assert (tmp_path / "True.npz").read_bytes() == (tmp_path / "False.npz").read_bytes()
+
+
+@given(st.sampled_from(["<f8", "<i2", "|b1", "<f4"]), st.integers(0, 3000),
+       st.integers(1, 4), st.sampled_from(["C", "F", "strided"]), st.integers(0, 2**32 - 1))
+def test_the_bytes_of_an_array_as_npy_read_in_pieces(dtype, rows, cols, layout, seed):
+    from dphil.report.output import _npy_reader
+
+    rng = np.random.default_rng(seed)
+    base = (rng.standard_normal((rows, 2 * cols)) * 100).astype(dtype)
+    arr = {"C": np.ascontiguousarray(base[:, :cols]), "F": np.asfortranarray(base[:, :cols]),
+           "strided": base[:, ::2]}[layout]
+    buf = io.BytesIO()
+    np.lib.format.write_array(buf, arr)
+    whole = buf.getvalue()
+    read_at, size = _npy_reader(arr)
+    assert size == len(whole)
+    for a, n in rng.integers(0, size + 10, (20, 2)).tolist():
+        assert read_at(a, n) == whole[a:a + n]
 
 
 def test_deflates_decides_by_the_sample():
