@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import io
+import os
 import zipfile
 import zlib
 from collections.abc import Callable, Mapping
@@ -40,7 +41,18 @@ CHUNK_BYTES = 1 << 22
 def write_timeseries(res: RunResult, path: Path) -> None:
     """``timeseries.npz``: ``t_s`` and every trace as ``node__column`` (as numpy.savez names
     them), streamed into the archive a chunk at a time: a trace on disk (TraceFiles) is copied
-    as it is (it already is an ``.npy``), one in memory is written as numpy.savez would."""
+    as it is (it already is an ``.npy``), one in memory is written as numpy.savez would.
+    Written to ``path.part`` first and renamed when complete: a write that is stopped (a
+    second Ctrl-C) leaves no archive that looks whole but lacks traces."""
+    part = path.with_name(path.name + ".part")
+    try:
+        _write_archive(res, part)
+        os.replace(part, path)
+    finally:
+        part.unlink(missing_ok=True)
+
+
+def _write_archive(res: RunResult, path: Path) -> None:
     traces: Mapping[str, np.ndarray] = res.traces
     with zipfile.ZipFile(path, "w", compression=zipfile.ZIP_DEFLATED,
                          compresslevel=NPZ_COMPRESSLEVEL) as zf:

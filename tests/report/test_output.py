@@ -129,6 +129,29 @@ def test_the_bytes_of_an_array_as_npy_read_in_pieces(dtype, rows, cols, layout, 
         assert read_at(a, n) == whole[a:a + n]
 
 
+def test_a_write_stopped_midway_leaves_no_archive(runs, tmp_path, monkeypatch):
+    """A second Ctrl-C while timeseries.npz is written: no archive that looks whole."""
+    from dphil.report.output import write_timeseries
+    from dphil.run.spool import TraceFiles
+
+    disk, _ = runs
+    copy, calls = TraceFiles.copy_to, [0]
+
+    def copy_then_stop(self, key, dst, chunk_bytes=1 << 22):
+        calls[0] += 1
+        if calls[0] == 3:
+            raise KeyboardInterrupt
+        copy(self, key, dst, chunk_bytes)
+
+    monkeypatch.setattr(TraceFiles, "copy_to", copy_then_stop)
+    with pytest.raises(KeyboardInterrupt):
+        write_timeseries(disk, tmp_path / "timeseries.npz")
+    assert list(tmp_path.iterdir()) == []
+    monkeypatch.setattr(TraceFiles, "copy_to", copy)
+    write_timeseries(disk, tmp_path / "timeseries.npz")
+    assert [p.name for p in tmp_path.iterdir()] == ["timeseries.npz"]
+
+
 def test_deflates_decides_by_the_sample():
     from dphil.report.output import deflates
 
