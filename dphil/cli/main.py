@@ -88,8 +88,12 @@ def main(argv: list[str] | None = None) -> int:
         if token.startswith("-") and token.endswith("=--"):
             parser.error(f"argument {token[:-3]}: expected a value, got '--'")
     args = parser.parse_args(argv)
-    # the library logs (never prints); the CLI shows its warnings as one line each on stderr
-    logging.basicConfig(level=logging.WARNING, format="dphil: %(message)s")
+    # the library logs (never prints); the CLI shows its warnings as one line each on stderr,
+    # and only warnings also of the libraries that set INFO on their own loggers (the Dask
+    # scheduler of `study --dask-local` logged 30 INFO lines through this handler)
+    handler = logging.StreamHandler()
+    handler.setLevel(logging.WARNING)
+    logging.basicConfig(level=logging.WARNING, format="dphil: %(message)s", handlers=[handler])
     if not getattr(args, "func", None):
         parser.print_help()
         return 2

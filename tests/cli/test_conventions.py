@@ -193,6 +193,17 @@ def test_a_command_leaves_no_open_file_in_cyclic_garbage(tmp_path, argv):
     assert res.returncode == 0, res.stdout + res.stderr
 
 
+def test_the_cli_shows_warnings_only_also_of_libraries_that_log_info(tmp_path):
+    log = tmp_path / "small.log"
+    log.write_text("(0.000000) vcan0 123#00 R\n")
+    code = ("import logging; from dphil.cli.main import main; "
+            f"main(['busload', {str(log)!r}, '-b', '500000', '-q']); "
+            "lg = logging.getLogger('distributed.scheduler'); lg.setLevel(logging.INFO); "
+            "lg.info('State start'); lg.warning('a warning')")
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert res.returncode == 0 and res.stderr == "dphil: a warning\n", res.stderr
+
+
 def test_version_to_a_full_disk_is_one_line():
     res = subprocess.run(f"{sys.executable} -m dphil --version > /dev/full", shell=True,
                          capture_output=True, text=True)
