@@ -2,9 +2,10 @@
 
 matplotlib takes a third of a second to import and about a second to draw the seven figures
 of a run; in one process that all comes after the loop.  A :class:`FigurePool` started before
-the run imports matplotlib in its workers while the loop runs (on the other core), and then
-draws the figures two at a time from the decimated :class:`~dphil.report.figdata.FigureData`
-(a few hundred kB each way).  The figures are the same files as drawn in one process.
+the run imports matplotlib in its workers while the loop runs (on the other core, at a lower
+priority: :data:`NICENESS`), and then draws the figures two at a time from the decimated
+:class:`~dphil.report.figdata.FigureData` (a few hundred kB each way).  The figures are the
+same files as drawn in one process.
 
 Workers are forked where the platform can (Linux: no second import of numpy and dphil), else
 spawned.  A pool that cannot start (no processes or threads allowed, say) is not an error: the
@@ -36,6 +37,11 @@ log = logging.getLogger(__name__)
 
 #: Worker processes (this machine class has 2 cores; the figures are 7 similar jobs).
 WORKERS = 2
+#: How much the workers lower their priority (nice): they are background work, and the run's
+#: loop, which they overlap, must keep its core.  Two workers importing matplotlib and drawing
+#: Fig. 1 beside the loop on 2 cores made the loop of `dphil simulate` (300 s) slower; at nice
+#: 10 it was faster in 5 of 6 runs taken in turn (median 0.87 of the command's time).
+NICENESS = 10
 #: The run figures, slowest to draw first (measured: Fig. 5 has 8 axes), so that the workers
 #: finish together; a figure not named here goes last.
 SLOWEST_FIRST = ("fig5_trigger_intervals.png", "fig7_inputs.png", "fig4c_tau.png",
@@ -77,6 +83,8 @@ def _warm(parent: int) -> None:
     if hasattr(signal, "pthread_sigmask"):  # forked while the parent held them back
         signal.pthread_sigmask(signal.SIG_UNBLOCK, STOP_SIGNALS)
     _die_with(parent)
+    with contextlib.suppress(AttributeError, OSError):  # not on every platform
+        os.nice(NICENESS)
     from dphil.report.plots import _pyplot
 
     _pyplot()

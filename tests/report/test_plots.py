@@ -72,6 +72,19 @@ def test_figures_of_a_killed_worker_are_drawn_here(paper, tmp_path, caplog):
     assert "figure worker lost" in caplog.text
 
 
+def test_figure_workers_run_below_the_loop():
+    """The workers are background work: they lower their priority (the loop keeps its core)."""
+    import os
+
+    from dphil.report.figpool import NICENESS, FigurePool
+
+    with FigurePool() as pool:
+        pool.launch()
+        assert pool._ex is not None
+        worker = pool._ex.submit(os.nice, 0).result()
+    assert worker == min(19, os.nice(0) + NICENESS)
+
+
 def test_a_pool_that_cannot_start_draws_here(paper, tmp_path, monkeypatch):
     """No thread for the pool's manager (as when pthread_create fails): the figures are drawn
     in this process, and the workers already forked are reaped."""
