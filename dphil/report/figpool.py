@@ -28,37 +28,26 @@ from concurrent.futures import Future, ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 from types import TracebackType
-from typing import Any
 
 from dphil.report.figdata import FigureData
-from dphil.run.signals import STOP_SIGNALS
+from dphil.run.signals import STOP_SIGNALS, signals_blocked
 
 log = logging.getLogger(__name__)
 
 #: Worker processes (this machine class has 2 cores; the figures are 7 similar jobs).
 WORKERS = 2
 #: How much the workers lower their priority (nice): they are background work, and the run's
-#: loop, which they overlap, must keep its core.  Two workers importing matplotlib and drawing
-#: Fig. 1 beside the loop on 2 cores made the loop of `dphil simulate` (300 s) slower; at nice
-#: 10 it was faster in 5 of 6 runs taken in turn (median 0.87 of the command's time).
-NICENESS = 10
+#: loop, which they overlap, must keep its core.  On 2 cores, the loop and two workers
+#: importing matplotlib and drawing Fig. 1 beside it share the cores by weight: at nice 0 the
+#: loop gets 2/3 of a core, at nice 3 (weight 526 against 1024) all of it.  Not more: after
+#: the loop the workers are what the command waits for, and at nice 10 beside two CPU-bound
+#: jobs a 300-s simulate took 17.6 s against 5.8 s at nice 0 (at nice 3 the workers' share
+#: there is 2/3 of nice 0's).
+NICENESS = 3
 #: The run figures, slowest to draw first (measured: Fig. 5 has 8 axes), so that the workers
 #: finish together; a figure not named here goes last.
 SLOWEST_FIRST = ("fig5_trigger_intervals.png", "fig7_inputs.png", "fig4c_tau.png",
                  "fig4b_eta.png", "fig6_lambda_hat.png", "fig4a_trajectory.png")
-
-
-@contextlib.contextmanager
-def _signals_blocked() -> Any:
-    """The stop signals held back in this thread (where the OS can); delivered at the end."""
-    if not hasattr(signal, "pthread_sigmask"):
-        yield
-        return
-    old = signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)
-    try:
-        yield
-    finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, old)
 
 
 def _die_with(parent: int) -> None:
@@ -122,7 +111,7 @@ class FigurePool:
         self._launched = True
         methods = multiprocessing.get_all_start_methods()
         ctx = multiprocessing.get_context("fork" if "fork" in methods else "spawn")
-        with _signals_blocked():  # a Ctrl-C now arrives after this, with the pool whole
+        with signals_blocked():  # a Ctrl-C now arrives after this, with the pool whole
             ex = None
             try:
                 ex = ProcessPoolExecutor(self.workers, mp_context=ctx, initializer=_warm,
@@ -183,7 +172,7 @@ class FigurePool:
         """Stop the workers (at once if nothing is queued; killed if ``abort``)."""
         ex, self._ex = self._ex, None
         if ex is not None:
-            with _signals_blocked():  # a second Ctrl-C must not cut the shutdown short
+            with signals_blocked():  # a second Ctrl-C must not cut the shutdown short
                 _stop(ex, kill=abort)
 
     def __enter__(self) -> FigurePool:

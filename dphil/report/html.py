@@ -11,6 +11,7 @@ from __future__ import annotations
 import base64
 import html
 import json
+import logging
 import re
 import tempfile
 from collections.abc import Mapping
@@ -23,6 +24,8 @@ from dphil.report.faults import faults_section
 from dphil.report.paper import PAPER_TABLE2, PAPER_TABLE3, RUNS, fmt_number
 from dphil.report.timing import timing_section
 from dphil.run.schema import RunSummary
+
+log = logging.getLogger(__name__)
 
 #: Figure file stem prefix -> caption naming the paper's figure.
 CAPTIONS: dict[str, str] = {
@@ -210,15 +213,22 @@ def busload_section(data: dict[str, Any]) -> str:
 
 def _position_error(run_dir: Path, s: RunSummary) -> tuple[Any, Any] | None:
     """(t, horizontal distance from the set point in m) of a run directory, decimated."""
+    import zipfile
+    import zlib
+
     import numpy as np
 
     from dphil.report.plots import envelope
 
+    path = run_dir / "timeseries.npz"
     try:
-        with np.load(run_dir / "timeseries.npz") as z:
+        with np.load(path) as z:
             t, eta = z["t_s"], z["plant__eta"]
             ref = z["eta_d"] if "eta_d" in z.files else None  # a moving set point
-    except (OSError, KeyError, ValueError):
+    except (OSError, KeyError, ValueError, EOFError, zipfile.BadZipFile, zlib.error) as exc:
+        # the figure goes without this run's line, and says so
+        log.warning("%s: cannot read the run's position (%s): its line is left out of the "
+                    "comparison figure", path, exc if str(exc) else type(exc).__name__)
         return None
     x_d, y_d = (ref[:, 0], ref[:, 1]) if ref is not None else s.get("eta_d", [0.0, 0.0])[:2]
     return envelope(t, np.hypot(eta[:, 0] - x_d, eta[:, 1] - y_d))

@@ -9,15 +9,33 @@ signal again, so that it stops the run at the next point that can raise."""
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import sys
 import threading
+from collections.abc import Iterator
 from types import FrameType
 from typing import Any
 
 #: what stops a role: Ctrl-C, kill, a closed terminal or ssh session, Ctrl-\\
 STOP_SIGNALS: tuple[int, ...] = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP, signal.SIGQUIT)
+
+
+@contextlib.contextmanager
+def signals_blocked() -> Iterator[None]:
+    """The stop signals held back in this thread (where the OS can); delivered at the end.
+    For a wait that a second Ctrl-C must not cut short: in CPython 3.11 a join interrupted by
+    KeyboardInterrupt marks the thread still running as stopped, and the interpreter then
+    exits without it (python/cpython#90882)."""
+    if not hasattr(signal, "pthread_sigmask"):
+        yield
+        return
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
 
 
 #: a swallowed stop signal is sent again after this long

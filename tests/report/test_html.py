@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 import re
 
 import pytest
@@ -63,7 +64,7 @@ def test_report_missing_dir(tmp_path, capsys):
     assert "summary.json" in capsys.readouterr().err
 
 
-def test_report_of_a_compare_directory(tmp_path):
+def test_report_of_a_compare_directory(tmp_path, caplog):
     out = tmp_path / "cmp"
     assert main(["compare", "--duration", "3", "--no-plots", "--out", str(out), "--quiet"]) == 0
     text = write_report(out).read_text()
@@ -74,6 +75,14 @@ def test_report_of_a_compare_directory(tmp_path):
     with_plots = write_report(out, plots=True).read_text()  # Fig. 1 and the overlay
     assert with_plots.count("src='data:image/png;base64,") == 2
     assert "The runs of the comparison overlaid" in with_plots
+    # a damaged archive: the overlay without that run's line, said in one warning, no traceback
+    (out / "self" / "timeseries.npz").write_bytes(b"PK\x03\x04 not a zip")
+    (out / "periodic" / "timeseries.npz").write_bytes(b"")
+    with caplog.at_level(logging.WARNING, logger="dphil.report.html"):
+        damaged = write_report(out, plots=True).read_text()
+    assert damaged.count("src='data:image/png;base64,") == 2
+    warned = [r.getMessage() for r in caplog.records]
+    assert len(warned) == 2 and all("its line is left out" in m for m in warned), warned
 
 
 def test_faults_section_lists_injections_detections_and_reactions():
