@@ -6,6 +6,9 @@ CLI maps them to exit codes: :class:`UsageError` (what the user gave is wrong) t
 
 from __future__ import annotations
 
+import contextlib
+from collections.abc import Iterator
+
 
 class DphilError(Exception):
     """Root of every error dphil raises on purpose."""
@@ -53,3 +56,15 @@ class RunError(DphilError, RuntimeError):
 
 class NonFiniteState(RunError):
     """A node's state or output became NaN or infinite: the run stops, naming which and when."""
+
+
+@contextlib.contextmanager
+def naming(path: object) -> Iterator[None]:
+    """An OSError inside that names no file (a full disk under a file's buffer, say) names
+    ``path``: the CLI's one line then says which output could not be written."""
+    try:
+        yield
+    except OSError as exc:
+        if exc.filename is not None:
+            raise
+        raise OSError(exc.errno, f"{path}: {exc.strerror or exc}") from exc

@@ -9,6 +9,8 @@ import math
 from pathlib import Path
 from typing import Any
 
+from dphil.errors import naming
+
 
 def strict(data: Any) -> Any:
     """``data`` with every non-finite float replaced by None (in dicts, lists, tuples)."""
@@ -27,6 +29,7 @@ def dumps(data: Any, indent: int | None = 2) -> str:
 
 
 def write_json(path: Path, data: Any) -> Path:
-    """Write ``data`` to ``path`` as indented strict JSON."""
-    path.write_text(dumps(data) + "\n")
+    """Write ``data`` to ``path`` as indented strict JSON (an OSError names ``path``)."""
+    with naming(path):
+        path.write_text(dumps(data) + "\n")
     return path

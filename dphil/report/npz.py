@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from dphil.errors import naming
 from dphil.run.sim import RunResult
 from dphil.run.spool import TraceFiles
 
@@ -46,12 +47,9 @@ def write_timeseries(res: RunResult, path: Path, stop: threading.Event | None = 
     that looks whole but lacks traces.  An OSError names the archive."""
     part = path.with_name(path.name + ".part")
     try:
-        _write_archive(res, part, stop or threading.Event())
-        os.replace(part, path)
-    except OSError as exc:
-        if exc.filename is not None:
-            raise
-        raise OSError(exc.errno, f"{path}: {exc.strerror or exc}") from exc
+        with naming(path):
+            _write_archive(res, part, stop or threading.Event())
+            os.replace(part, path)
     finally:
         part.unlink(missing_ok=True)
 

@@ -9,6 +9,7 @@ from concurrent.futures import wait as wait_for
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from dphil.errors import naming
 from dphil.jsonio import write_json
 from dphil.report.npz import write_timeseries
 from dphil.run.schema import RunSummary
@@ -60,7 +61,7 @@ def write_run(res: RunResult, out: Path, plots: bool = True,
 
 def _write_transmissions(res: RunResult, path: Path) -> None:
     """transmissions.csv: each command frame's time, channel and value."""
-    with open(path, "w", newline="") as fh:
+    with naming(path), open(path, "w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(["t_s", "channel", "value"])
         dt = res.scenario.run.dt_s

@@ -213,11 +213,12 @@ def test_version_to_a_full_disk_is_one_line():
 
 
 def test_a_file_that_cannot_be_written_is_one_line(tmp_path):
-    """Disk full (here /dev/full in place of a figure): one line naming it, exit 1."""
+    """Disk full (here /dev/full in place of an output): one line naming it, exit 1."""
     out = tmp_path / "run"
     out.mkdir()
-    (out / "summary.json").symlink_to("/dev/full")
+    (out / "transmissions.csv").symlink_to("/dev/full")
     res = subprocess.run([sys.executable, "-m", "dphil", "simulate", "--duration", "1", "-q",
                           "--no-plots", "--out", str(out)], capture_output=True, text=True)
     assert res.returncode == 1 and "Traceback" not in res.stderr, res.stderr
     assert len(res.stderr.strip().splitlines()) == 1 and "No space left" in res.stderr
+    assert "transmissions.csv" in res.stderr, res.stderr
