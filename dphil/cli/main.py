@@ -149,7 +149,8 @@ def console_main() -> int:
     traceback during interpreter shutdown)."""
     try:
         rc = main()
-        sys.stdout.flush()
+        if sys.stdout is not None:  # None when started with stdout closed (`>&-`)
+            sys.stdout.flush()
     except BrokenPipeError:  # `dphil ... | head`: the reader left; the files are written
         import os
 

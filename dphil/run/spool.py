@@ -4,6 +4,7 @@ chunks of its traces in memory (issue 12, item "memory per simulated second").""
 from __future__ import annotations
 
 import contextlib
+import errno
 import mmap
 import os
 import shutil
@@ -95,8 +96,9 @@ class _Column:
         np.lib.format.write_array_header_1_0(
             fh, {"descr": "<f8", "fortran_order": False, "shape": shape})
         self.offset = fh.tell()
-        fh.truncate(self.offset + n_steps * self.row_bytes)  # sparse until written
+        fh.truncate(self.offset + n_steps * self.row_bytes)
         fh.flush()
+        _reserve(fh.fileno(), path, self.offset, n_steps * self.row_bytes)
         self.mm = mmap.mmap(fh.fileno(), 0)
         self.array: np.ndarray | None = np.ndarray(shape, dtype="<f8", buffer=self.mm,
                                                    offset=self.offset)
@@ -116,6 +118,21 @@ class _Column:
 
 
 _DONTNEED: int | None = getattr(mmap, "MADV_DONTNEED", None)
+
+
+def _reserve(fd: int, path: Path, offset: int, nbytes: int) -> None:
+    """The disk space of a column, taken now: a mapped file whose blocks cannot be allocated
+    when a row is written kills the process with SIGBUS, without a word.  A full disk is an
+    OSError naming the file instead; a file system that cannot reserve space (EOPNOTSUPP,
+    EINVAL) leaves the file sparse, as before."""
+    if nbytes <= 0 or not hasattr(os, "posix_fallocate"):
+        return
+    try:
+        os.posix_fallocate(fd, offset, nbytes)
+    except OSError as exc:
+        if exc.errno in (errno.ENOSPC, errno.EDQUOT):
+            raise OSError(exc.errno, f"{path}: no room for the run's traces "
+                                     f"({nbytes:,} bytes): {exc.strerror}") from None
 
 
 class TraceSpool:

@@ -204,6 +204,12 @@ def test_the_cli_shows_warnings_only_also_of_libraries_that_log_info(tmp_path):
     assert res.returncode == 0 and res.stderr == "dphil: a warning\n", res.stderr
 
 
+def test_a_run_with_stdout_closed_exits_cleanly(tmp_path):
+    res = subprocess.run(f"{sys.executable} -m dphil simulate --duration 1 -q --no-plots "
+                         f"--out {tmp_path} >&-", shell=True, capture_output=True, text=True)
+    assert res.returncode == 0 and res.stderr == "", res.stderr
+
+
 def test_version_to_a_full_disk_is_one_line():
     res = subprocess.run(f"{sys.executable} -m dphil --version > /dev/full", shell=True,
                          capture_output=True, text=True)
