@@ -184,7 +184,8 @@ sys.exit(10 * rc + bool(bad))
 """
 
 
-@pytest.mark.parametrize("argv", [["simulate", "--duration", "1"], ["hil", "--duration", "0.5"]])
+@pytest.mark.parametrize("argv", [["simulate", "--duration", "1"],
+                                  ["hil", "--duration", "0.5", "--no-plots"]])
 def test_a_command_leaves_no_open_file_in_cyclic_garbage(tmp_path, argv):
     """What console_main's gc.freeze() would leave unfinalized at exit: nothing that holds
     output (an open file, a generator inside a ``with``)."""
