@@ -60,11 +60,12 @@ class NonFiniteState(RunError):
 
 @contextlib.contextmanager
 def naming(path: object) -> Iterator[None]:
-    """An OSError inside that names no file (a full disk under a file's buffer, say) names
-    ``path``: the CLI's one line then says which output could not be written."""
+    """An OSError inside that names no file (a full disk under a file's buffer, say) gets
+    ``path`` as its file name (the same exception, type and errno kept): the CLI's one line
+    then says which output could not be written."""
     try:
         yield
     except OSError as exc:
-        if exc.filename is not None:
-            raise
-        raise OSError(exc.errno, f"{path}: {exc.strerror or exc}") from exc
+        if exc.filename is None:
+            exc.filename = str(path)
+        raise

@@ -5,7 +5,6 @@ from __future__ import annotations
 import csv
 import threading
 from concurrent.futures import ThreadPoolExecutor
-from concurrent.futures import wait as wait_for
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -40,21 +39,22 @@ def write_run(res: RunResult, out: Path, plots: bool = True,
         figures = start_figures(res, out, pool)
     # timeseries.npz is mostly zlib, which runs without the GIL: beside the figures
     stop = threading.Event()
-    with ThreadPoolExecutor(max_workers=1) as writer:
+    writer = ThreadPoolExecutor(max_workers=1)
+    try:
         npz = writer.submit(write_timeseries, res, out / "timeseries.npz", stop)
-        try:
-            summary = res.summary()
-            if extra:
-                summary.update(extra)
-            _write_transmissions(res, out / "transmissions.csv")
-            if figures is not None:
-                summary["figures"] = [p.name for p in figures()]
-            npz.result()
-        except BaseException:  # a Ctrl-C, say: the writer stops at its next member
-            stop.set()
-            with signals_blocked():  # and a second one must not leave it half-way
-                wait_for([npz])
-            raise
+        summary = res.summary()
+        if extra:
+            summary.update(extra)
+        _write_transmissions(res, out / "transmissions.csv")
+        if figures is not None:
+            summary["figures"] = [p.name for p in figures()]
+        npz.result()
+    except BaseException:  # a Ctrl-C, say: the writer stops at its next member
+        stop.set()
+        raise
+    finally:  # waited for with stop signals held: a further Ctrl-C must not abandon it
+        with signals_blocked():  # half-way (CPython #90882), leaving its .part
+            writer.shutdown(wait=True)
     write_json(out / "summary.json", summary)
     return summary
 

@@ -31,8 +31,9 @@ def signals_blocked() -> Iterator[None]:
     if not hasattr(signal, "pthread_sigmask"):
         yield
         return
-    old = signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)
-    try:
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, [])  # read only: nothing to undo yet
+    try:  # a signal handled as the block begins raises here, and the mask is restored
+        signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)
         yield
     finally:
         signal.pthread_sigmask(signal.SIG_SETMASK, old)

@@ -157,23 +157,25 @@ def test_a_stopped_write_raises_before_the_next_member_and_leaves_nothing(runs, 
 
 
 TWO_CTRL_C = """
-import os, signal, sys, threading
-import dphil.report.output as output
+import concurrent.futures, os, signal, sys, threading, time
 from dphil.run.spool import TraceFiles
 copy, calls, waiting = TraceFiles.copy_to, [0], threading.Event()
 def copy_and_interrupt(self, key, dst, chunk_bytes=1 << 22):
     calls[0] += 1
-    if calls[0] == 3:  # Ctrl-C while the writer thread copies its third trace; it goes on
-        os.kill(os.getpid(), signal.SIGINT)  # when the main thread waits for it
-        waiting.wait(10)
+    if calls[0] == 3:  # Ctrl-C while the writer thread copies its third trace
+        os.kill(os.getpid(), signal.SIGINT)
+        waiting.wait(10)  # the main thread is about to wait for this thread: Ctrl-C again
+        time.sleep(0.2)  # (into that wait, the join, if it takes long enough to get there)
+        os.kill(os.getpid(), signal.SIGINT)
+        time.sleep(0.5)
     copy(self, key, dst, chunk_bytes)
-wait = output.wait_for
-def wait_and_interrupt(futures):
-    os.kill(os.getpid(), signal.SIGINT)  # the second Ctrl-C, during that wait
-    waiting.set()
-    return wait(futures)
+shutdown = concurrent.futures.ThreadPoolExecutor.shutdown
+def shutdown_noted(self, *args, **kwargs):
+    if calls[0] >= 3:
+        waiting.set()
+    return shutdown(self, *args, **kwargs)
 TraceFiles.copy_to = copy_and_interrupt
-output.wait_for = wait_and_interrupt
+concurrent.futures.ThreadPoolExecutor.shutdown = shutdown_noted
 from dphil.cli.main import console_main
 sys.argv = ["dphil", *sys.argv[1:]]
 sys.exit(console_main())
