@@ -136,8 +136,9 @@ def test_a_write_that_fails_midway_leaves_no_archive(runs, tmp_path, monkeypatch
         copy(self, key, dst, chunk_bytes)
 
     monkeypatch.setattr(TraceFiles, "copy_to", copy_then_fail)
-    with pytest.raises(OSError, match=r"timeseries\.npz: No space left"):
+    with pytest.raises(OSError, match="No space left") as exc:
         write_timeseries(disk, tmp_path / "timeseries.npz")
+    assert exc.value.errno == 28 and exc.value.filename == str(tmp_path / "timeseries.npz")
     assert list(tmp_path.iterdir()) == []
     monkeypatch.setattr(TraceFiles, "copy_to", copy)
     write_timeseries(disk, tmp_path / "timeseries.npz")
