@@ -17,6 +17,7 @@ from typing import IO, BinaryIO
 
 import numpy as np
 
+from dphil.errors import naming
 from dphil.protocol.node import Node
 
 #: Steps of traces a :class:`TraceSpool` keeps in memory at a time (about 2.7 MB for the
@@ -96,9 +97,8 @@ class _Column:
         np.lib.format.write_array_header_1_0(
             fh, {"descr": "<f8", "fortran_order": False, "shape": shape})
         self.offset = fh.tell()
-        fh.truncate(self.offset + n_steps * self.row_bytes)
+        fh.truncate(self.offset + n_steps * self.row_bytes)  # sparse until reserved
         fh.flush()
-        _reserve(fh.fileno(), path, self.offset, n_steps * self.row_bytes)
         self.mm = mmap.mmap(fh.fileno(), 0)
         self.array: np.ndarray | None = np.ndarray(shape, dtype="<f8", buffer=self.mm,
                                                    offset=self.offset)
@@ -120,19 +120,18 @@ class _Column:
 _DONTNEED: int | None = getattr(mmap, "MADV_DONTNEED", None)
 
 
-def _reserve(fd: int, path: Path, offset: int, nbytes: int) -> None:
-    """The disk space of a column, taken now: a mapped file whose blocks cannot be allocated
-    when a row is written kills the process with SIGBUS, without a word.  A full disk is an
-    OSError naming the file instead; a file system that cannot reserve space (EOPNOTSUPP,
-    EINVAL) leaves the file sparse, as before."""
+def _reserve(fd: int, offset: int, nbytes: int) -> None:
+    """The disk space of rows about to be written, taken now: a mapped file whose blocks
+    cannot be allocated when a row is written kills the process with SIGBUS, without a word.
+    Raises OSError (ENOSPC, EDQUOT, EIO, ...); a file system that cannot reserve space
+    (EOPNOTSUPP and the like) leaves the file sparse, as before."""
     if nbytes <= 0 or not hasattr(os, "posix_fallocate"):
         return
     try:
         os.posix_fallocate(fd, offset, nbytes)
     except OSError as exc:
-        if exc.errno in (errno.ENOSPC, errno.EDQUOT):
-            raise OSError(exc.errno, f"{path}: no room for the run's traces "
-                                     f"({nbytes:,} bytes): {exc.strerror}") from None
+        if exc.errno not in (errno.EOPNOTSUPP, errno.ENOSYS, errno.EINVAL):
+            raise
 
 
 class TraceSpool:
@@ -159,8 +158,10 @@ class TraceSpool:
         self.next_turn = 0  # the step before which turn() must be called
 
     def _column(self, key: str, n_steps: int, width: int) -> np.ndarray:
-        col = self._columns[key] = _Column(self.directory / f"{key}.npy", n_steps, width,
-                                           self.temporary)
+        path = self.directory / f"{key}.npy"
+        with naming(path):  # a file size limit (EFBIG), say
+            col = _Column(path, n_steps, width, self.temporary)
+        self._columns[key] = col
         assert col.array is not None
         return col.array
 
@@ -186,10 +187,20 @@ class TraceSpool:
         self._nodes.append(node)
 
     def turn(self, k: int) -> None:
-        """Before step ``k``: NaN-fill the chunk from k, drop rows before k - 1 from memory."""
+        """Before step ``k``: take the disk space of the chunk from k (a chunk at a time, so
+        that a full disk is an error naming the spool and a stopped run holds what it reached),
+        NaN-fill it, drop rows before k - 1 from memory."""
         end = min(self.n_steps, k + self.chunk_steps)
-        for col in self._columns.values():
+        for key, col in self._columns.items():
             assert col.array is not None
+            try:
+                _reserve(col.file.fileno(), col.offset + k * col.row_bytes,
+                         (end - k) * col.row_bytes)
+            except OSError as exc:
+                total = sum(c.row_bytes for c in self._columns.values()) * self.n_steps
+                raise OSError(exc.errno, f"no room for the run's traces in {self.directory} "
+                                         f"({total:,} bytes in all; at step {k}, {key}): "
+                                         f"{exc.strerror}") from None
             col.array[k:end] = np.nan
             col.release(k - 1)
         self.next_turn = end
