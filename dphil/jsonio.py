@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 from pathlib import Path
 from typing import Any
 
@@ -29,7 +30,13 @@ def dumps(data: Any, indent: int | None = 2) -> str:
 
 
 def write_json(path: Path, data: Any) -> Path:
-    """Write ``data`` to ``path`` as indented strict JSON (an OSError names ``path``)."""
-    with naming(path):
-        path.write_text(dumps(data) + "\n")
+    """Write ``data`` to ``path`` as indented strict JSON: to ``path.part`` first, renamed when
+    complete (a stop or a full disk leaves no empty or cut file); an OSError names ``path``."""
+    part = path.with_name(path.name + ".part")
+    try:
+        with naming(path):
+            part.write_text(dumps(data) + "\n")
+            os.replace(part, path)
+    finally:
+        part.unlink(missing_ok=True)
     return path

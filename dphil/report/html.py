@@ -225,13 +225,15 @@ def _position_error(run_dir: Path, s: RunSummary) -> tuple[Any, Any] | None:
         with np.load(path) as z:
             t, eta = z["t_s"], z["plant__eta"]
             ref = z["eta_d"] if "eta_d" in z.files else None  # a moving set point
-    except (OSError, KeyError, ValueError, EOFError, zipfile.BadZipFile, zlib.error) as exc:
+        x_d, y_d = (ref[:, 0], ref[:, 1]) if ref is not None else s.get("eta_d",
+                                                                         [0.0, 0.0])[:2]
+        return envelope(t, np.hypot(eta[:, 0] - x_d, eta[:, 1] - y_d))
+    except (OSError, KeyError, ValueError, IndexError, EOFError, zipfile.BadZipFile,
+            zlib.error) as exc:
         # the figure goes without this run's line, and says so
         log.warning("%s: cannot read the run's position (%s): its line is left out of the "
                     "comparison figure", path, exc if str(exc) else type(exc).__name__)
         return None
-    x_d, y_d = (ref[:, 0], ref[:, 1]) if ref is not None else s.get("eta_d", [0.0, 0.0])[:2]
-    return envelope(t, np.hypot(eta[:, 0] - x_d, eta[:, 1] - y_d))
 
 
 def compare_figure(out_dir: Path, summaries: Mapping[str, RunSummary]) -> str:

@@ -223,9 +223,11 @@ def test_a_file_that_cannot_be_written_is_one_line(tmp_path):
     """Disk full (here /dev/full in place of an output): one line naming it, exit 1."""
     out = tmp_path / "run"
     out.mkdir()
+    (out / "summary.json").write_text('{"an earlier run": true}\n')
     (out / "transmissions.csv").symlink_to("/dev/full")
     res = subprocess.run([sys.executable, "-m", "dphil", "simulate", "--duration", "1", "-q",
                           "--no-plots", "--out", str(out)], capture_output=True, text=True)
     assert res.returncode == 1 and "Traceback" not in res.stderr, res.stderr
     assert len(res.stderr.strip().splitlines()) == 1 and "No space left" in res.stderr
     assert "transmissions.csv" in res.stderr, res.stderr
+    assert not (out / "summary.json").exists()  # no earlier run's summary beside this one
