@@ -37,7 +37,7 @@ def run(args: argparse.Namespace) -> int:
     """Run the four policies and write the comparison."""
     from dphil.canbus.buslog import FrameTap
     from dphil.cli.progress import progress_bar
-    from dphil.report.output import write_json, write_run
+    from dphil.report.output import clear_outputs, write_json, write_run
     from dphil.run.sim import matched_period, simulate
 
     sc = scenario_or_report(args, "compare")
@@ -46,6 +46,8 @@ def run(args: argparse.Namespace) -> int:
     if not args.quiet:
         long_run_note(sc.run, "compare", runs=len(RUNS))
     out = Path(args.out)
+    if out.is_dir():
+        clear_outputs(out, runs=True)  # no earlier comparison's runs beside this one's
     summaries: dict[str, RunSummary] = {}
     period = None
     for trig in RUNS:

@@ -179,6 +179,7 @@ def run(args: argparse.Namespace) -> int:
 
     from dphil.cli.progress import progress_bar
     from dphil.errors import DphilError, SafetyError, UsageError
+    from dphil.report.output import clear_outputs
     from dphil.run.hil import run_hil
     from dphil.run.signals import StopSignals
 
@@ -191,6 +192,8 @@ def run(args: argparse.Namespace) -> int:
         print(f"dphil hil: {exc}", file=sys.stderr)
         return 2
     out = Path(args.out) if args.out else Path("out") / "hil"
+    if out.is_dir():
+        clear_outputs(out)  # no earlier run's files beside this one's, even if it is stopped
     quiet = args.quiet or args.json
     if not quiet:
         print(f"dphil hil: {sc.name}, {sc.run.duration_s:g} s, {args.mode}, "

@@ -71,7 +71,7 @@ def run(args: argparse.Namespace) -> int:
     """Run the simulation and write its outputs."""
     from dphil.cli.progress import progress_bar
     from dphil.report.figpool import FigurePool
-    from dphil.report.output import write_run
+    from dphil.report.output import clear_outputs, write_run
     from dphil.run.sim import simulate
 
     sc = scenario_or_report(args, "simulate")
@@ -88,6 +88,7 @@ def run(args: argparse.Namespace) -> int:
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
+    clear_outputs(out)  # no earlier run's files beside this one's, even if it is stopped
     tap = FrameTap(out / "bus.log", sc.run.dt_s) if not args.no_bus_log else None
     update, close = progress_bar(sc.run.dt_s, enabled=not (args.quiet or args.json))
     # traces spool beside the outputs (a 24-h run spools ~5.7 GB), not in a small /tmp

@@ -18,11 +18,30 @@ from dphil.run.sim import RunResult
 if TYPE_CHECKING:
     from dphil.report.figpool import FigurePool
 
-__all__ = ["write_json", "write_run", "write_timeseries"]
+__all__ = ["clear_outputs", "write_json", "write_run", "write_timeseries"]
+
+#: The files a run or a comparison writes at the top of its output directory (and the
+#: figures, dphil.report.plots.FIGURES).
+RUN_FILES = ("summary.json", "timeseries.npz", "transmissions.csv", "bus.log", "busload.json",
+             "report.html", "compare.json", "compare.md")
 
 #: What write_run writes, and the report made from it: removed first, so that a run that
 #: fails or is stopped while writing leaves no earlier run's files beside its own.
 OUTPUTS = ("summary.json", "timeseries.npz", "report.html")
+
+
+def clear_outputs(out: Path, runs: bool = False) -> None:
+    """Remove what an earlier run or comparison wrote into ``out``, by name (RUN_FILES and the
+    figures; with ``runs``, also in a comparison's run directories; nothing else), before a
+    command writes there: one stopped or failing now leaves no earlier run's file beside its
+    own, and a report of the directory cannot mix the two."""
+    from dphil.report.paper import RUNS
+    from dphil.report.plots import FIGURES
+
+    for d in (out, *(out / r for r in RUNS)) if runs else (out,):
+        for name in (*RUN_FILES, *FIGURES):
+            with naming(d / name):
+                (d / name).unlink(missing_ok=True)
 
 
 def write_run(res: RunResult, out: Path, plots: bool = True,

@@ -219,15 +219,23 @@ def test_version_to_a_full_disk_is_one_line():
         "dphil: --version: cannot write to standard output: No space left on device"]
 
 
-def test_a_file_that_cannot_be_written_is_one_line(tmp_path):
-    """Disk full (here /dev/full in place of an output): one line naming it, exit 1."""
+def test_a_file_that_cannot_be_written_is_one_line(tmp_path, monkeypatch, capsys):
+    """Disk full under transmissions.csv's buffer: one line naming it, exit 1, and no earlier
+    run's summary beside this one."""
+    import dphil.report.output as output
+
+    class FullDisk:
+        def __init__(self, fh: object) -> None:
+            pass
+
+        def writerow(self, row: object) -> None:
+            raise OSError(28, "No space left on device")
+
     out = tmp_path / "run"
     out.mkdir()
     (out / "summary.json").write_text('{"an earlier run": true}\n')
-    (out / "transmissions.csv").symlink_to("/dev/full")
-    res = subprocess.run([sys.executable, "-m", "dphil", "simulate", "--duration", "1", "-q",
-                          "--no-plots", "--out", str(out)], capture_output=True, text=True)
-    assert res.returncode == 1 and "Traceback" not in res.stderr, res.stderr
-    assert len(res.stderr.strip().splitlines()) == 1 and "No space left" in res.stderr
-    assert "transmissions.csv" in res.stderr, res.stderr
-    assert not (out / "summary.json").exists()  # no earlier run's summary beside this one
+    monkeypatch.setattr(output.csv, "writer", FullDisk)
+    assert main(["simulate", "--duration", "1", "-q", "--no-plots", "--out", str(out)]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "No space left" in err[0] and "transmissions.csv" in err[0], err
+    assert not (out / "summary.json").exists()

@@ -72,3 +72,20 @@ def test_two_ctrl_c_stop_simulate_with_its_figure_workers(tmp_path):
     for pid in kids:
         stat = Path(f"/proc/{pid}/stat")
         assert not stat.exists() or stat.read_text().split()[2] == "Z", pid
+
+
+def test_a_directory_used_again_holds_only_the_new_run(tmp_path):
+    """An earlier run's or comparison's files are removed before a command writes: a report of
+    the directory cannot mix two runs (nor show the figures of a run drawn before)."""
+    out = tmp_path / "d"
+    assert main(["compare", "--duration", "1", "--no-plots", "--out", str(out), "-q"]) == 0
+    (out / "fig4a_trajectory.png").write_bytes(b"an earlier run's figure")
+    assert main(["simulate", "--duration", "1", "--seed", "7", "--no-plots", "--out", str(out),
+                 "-q"]) == 0
+    top = {p.name for p in out.iterdir() if p.is_file()}
+    assert not {"compare.json", "compare.md", "fig4a_trajectory.png"} & top, top
+    assert json.loads((out / "summary.json").read_text())["seed"] == 7
+    assert main(["compare", "--duration", "1", "--no-plots", "--out", str(out), "-q"]) == 0
+    for run in ("self", "periodic", "periodic-matched", "event"):
+        assert json.loads((out / run / "summary.json").read_text())["seed"] != 7
+    assert "summary.json" not in {p.name for p in out.iterdir()}  # the simulate run's, gone
