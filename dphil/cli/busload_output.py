@@ -8,6 +8,7 @@ from pathlib import Path
 from typing import Any
 
 from dphil.busload.report import to_json
+from dphil.errors import naming
 
 
 def warn_late(data: dict[str, Any], margin: int | None) -> None:
@@ -30,4 +31,5 @@ def write_json_report(target: str | None, data: dict[str, Any]) -> None:
     if target == "-":
         sys.stdout.write(to_json(data) + "\n")
         return
-    Path(target).write_text(to_json(data), encoding="utf-8")
+    with naming(target):
+        Path(target).write_text(to_json(data), encoding="utf-8")

@@ -14,6 +14,7 @@ if TYPE_CHECKING:
 
 from dphil.cli.common import add_output_args, add_scenario_args, long_run_note, scenario_or_report
 from dphil.control.triggers import policy_name
+from dphil.errors import naming
 from dphil.report.paper import RUNS, markdown
 
 
@@ -69,7 +70,8 @@ def run(args: argparse.Namespace) -> int:
     # a paper-faithful scenario (the DP filter on) is set beside the tuned loop, `paper`
     tuned = _tuned_reference(sc, out, args) if sc.dp_filter.enabled else None
     md = markdown(summaries, tuned)
-    (out / "compare.md").write_text(md)
+    with naming(out / "compare.md"):
+        (out / "compare.md").write_text(md)
     write_json(out / "compare.json", summaries)
     from dphil.report.html import write_report
 

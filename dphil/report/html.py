@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from dphil.busload.report import CSS, _f, _html_table, _png
-from dphil.errors import ReportInputError
+from dphil.errors import ReportInputError, naming
 from dphil.report.faults import faults_section
 from dphil.report.paper import PAPER_TABLE2, PAPER_TABLE3, RUNS, fmt_number
 from dphil.report.timing import timing_section
@@ -378,5 +378,6 @@ def write_report(out_dir: Path, title: str | None = None, plots: bool | None = N
     except (KeyError, TypeError, AttributeError, IndexError, ValueError) as exc:  # other shape
         raise ReportInputError(f"{out_dir}: its summary.json / compare.json / busload.json "
                                f"are not what dphil writes (missing or wrong {exc})") from None
-    path.write_text(page, encoding="utf-8")
+    with naming(path):  # a full disk names the page
+        path.write_text(page, encoding="utf-8")
     return path
