@@ -235,12 +235,14 @@ class ControllerNode(Node):
         sig, law = self.channel_signals(omega)
         rate = self._update_rate(law, sig[5], dt)
 
+        # what only step k + 1 needs waits for catch_up() (after the sends, in real time); set
+        # before the trigger records its transmissions, so that a stop inside it still leaves
+        # this step's trace row to finish()
+        self._deferred = (k, s_v, v_e, eta, c, s, self.tau_applied(), f_nn, alpha2, sig, rate,
+                          w_norm)
         t = k * dt
         if t >= self._wake:
             self._trigger(k, t, sig, out)
-        # what only step k + 1 needs waits for catch_up() (after the sends, in real time)
-        self._deferred = (k, s_v, v_e, eta, c, s, self.tau_applied(), f_nn, alpha2, sig, rate,
-                          w_norm)
         return out
 
     def catch_up(self) -> None:

@@ -128,6 +128,31 @@ def test_trace_of_a_run_stopped_early_is_written_by_finish():
     assert np.isfinite(tr["w_norm"][:299]).all()  # the last one is known a step later
 
 
+def test_a_stop_inside_the_trigger_leaves_that_steps_row_to_finish(monkeypatch):
+    """A Ctrl-C raised while step k records its transmissions: finish() still writes row k,
+    so the trace covers every step with a transmission (as a role's trace.npz must)."""
+    import numpy as np
+
+    c = node()
+    c.start(1000)
+    for k in range(50):
+        feed(c, k)
+    trigger = c._trigger
+
+    def record_then_stop(k, t, sig, out):
+        c.tx.append((k, "p1", 0.0))
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(c, "_trigger", record_then_stop)
+    monkeypatch.setattr(c, "_wake", 0.0)
+    with pytest.raises(KeyboardInterrupt):
+        feed(c, 50)
+    monkeypatch.setattr(c, "_trigger", trigger)
+    c.finish(1000)
+    rows = int(np.isfinite(c.trace["lambda_hat"]).all(axis=1).sum())
+    assert max(k for k, _, _ in c.tx) == 50 and rows == 51
+
+
 def test_catch_up_after_the_sends_changes_nothing():
     """A real-time driver calls catch_up() after each step's sends (in the slack); a lockstep
     driver never does (step does it first): the commands and the trace are the same, bit for
