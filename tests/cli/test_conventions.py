@@ -184,6 +184,7 @@ sys.exit(10 * rc + bool(bad))
 """
 
 
+@pytest.mark.slow  # two commands in fresh interpreters; .ci/run runs it
 @pytest.mark.parametrize("argv", [["simulate", "--duration", "1"],
                                   ["hil", "--duration", "0.5", "--no-plots"]])
 def test_a_command_leaves_no_open_file_in_cyclic_garbage(tmp_path, argv):
