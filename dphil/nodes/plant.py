@@ -157,7 +157,10 @@ class PlantNode(Node):
             s = ship.state
             d = self.env.force(j, s[2], s[3], s[4], s[5])
             tau = self.thrust_force()
-            ship.step((tau[0] + d[0], tau[1] + d[1], tau[2] + d[2]), self.dt)
+            try:
+                ship.step((tau[0] + d[0], tau[1] + d[1], tau[2] + d[2]), self.dt)
+            except (ValueError, OverflowError):  # cos(inf): it ran away inside the step
+                ship.state = [math.nan] * 6
             if not math.isfinite(sum(ship.state)):  # NaN or inf: stop, naming what and when
                 raise NonFiniteState(f"plant: the ship's state [x, y, psi, u, v, r] is not "
                                      f"finite at t = {k * self.dt:g} s (step {k}): "

@@ -12,7 +12,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from hypothesis import HealthCheck, event, given, settings
+from hypothesis import HealthCheck, event, example, given, settings
 from hypothesis import strategies as st
 
 from dphil.cli.main import main
@@ -77,6 +77,7 @@ def _rc(argv: list[str], capsys: Any, hypothesis_event: bool = True) -> int:
 
 @SETTINGS
 @given(key=st.sampled_from(KEYS), value=HOSTILE_VALUES)
+@example(key="ship.y_vr", value="1.3638125959280298e+25")  # cos(inf) inside an RK4 stage
 def test_any_override_of_any_key_is_run_or_refused(key, value, tmp_path_factory, capsys):
     out = tmp_path_factory.mktemp("set")
     rc = _rc(["simulate", *RUN, "--no-bus-log", "--out", str(out), "--set", f"{key}={value}"],
