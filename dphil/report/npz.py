@@ -4,7 +4,6 @@ streamed into the archive a member at a time, each deflated only where that pays
 from __future__ import annotations
 
 import io
-import os
 import threading
 import zipfile
 import zlib
@@ -13,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from dphil.errors import naming
+from dphil.jsonio import whole_or_none
 from dphil.run.sim import RunResult
 from dphil.run.spool import TraceFiles
 
@@ -45,13 +44,8 @@ def write_timeseries(res: RunResult, path: Path, stop: threading.Event | None = 
     Written to ``path.part`` first and renamed when complete: a write that fails or is
     stopped (``stop`` set: :class:`WriteStopped` before the next member) leaves no archive
     that looks whole but lacks traces.  An OSError names the archive."""
-    part = path.with_name(path.name + ".part")
-    try:
-        with naming(path):
-            _write_archive(res, part, stop or threading.Event())
-            os.replace(part, path)
-    finally:
-        part.unlink(missing_ok=True)
+    with whole_or_none(path) as part:
+        _write_archive(res, part, stop or threading.Event())
 
 
 def _write_archive(res: RunResult, path: Path, stop: threading.Event) -> None:

@@ -40,8 +40,7 @@ def clear_outputs(out: Path, runs: bool = False) -> None:
 
     for d in (out, *(out / r for r in RUNS)) if runs else (out,):
         for name in (*RUN_FILES, *FIGURES):
-            with naming(d / name):
-                (d / name).unlink(missing_ok=True)
+            (d / name).unlink(missing_ok=True)
 
 
 def write_run(res: RunResult, out: Path, plots: bool = True,

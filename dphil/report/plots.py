@@ -8,13 +8,13 @@ importing this module (and ``dphil.report``) stays cheap.
 
 from __future__ import annotations
 
-import os
 from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
+from dphil.jsonio import whole_or_none
 from dphil.model import hysteresis
 from dphil.protocol.messages import CHANNELS
 from dphil.report.figdata import (
@@ -86,13 +86,11 @@ def _save(fig: Figure, path: Path, dpi: int = 100) -> Path:
         fig.subplots_adjust(**margins)
     else:
         fig.tight_layout()
-    part = path.with_name(path.name + ".part")
     try:
-        fig.savefig(part, dpi=dpi, format="png")
-        os.replace(part, path)
+        with whole_or_none(path) as part:
+            fig.savefig(part, dpi=dpi, format="png")
     finally:
         _pyplot().close(fig)
-        part.unlink(missing_ok=True)
     return path
 
 
