@@ -17,6 +17,7 @@ import can
 
 from dphil.canbus.codec import Codec
 from dphil.canbus.dbcfile import load_dbc
+from dphil.errors import naming
 from dphil.protocol.messages import Message
 from dphil.resources import dbc_path
 
@@ -52,6 +53,7 @@ class FrameTap:
     def __init__(self, path: Path, dt_s: float, channel: str = "vcan0") -> None:
         self.dt = dt_s
         self.channel = channel
+        self.path = path
         self.file = open(path, "w", encoding="utf-8")  # noqa: SIM115 (closed by close())
         self._db: Any = load_dbc(dbc_path())
         self.codecs: dict[str, Codec] = {}  # per sender: its own alive counters
@@ -62,28 +64,34 @@ class FrameTap:
         self._heads: dict[int, str] = {}  # " vcan0 101#" per standard ID
 
     def __call__(self, k: int, sender: str, msg: Message) -> None:
-        if k != self._k:  # the time stamp of this step (CanutilsLogWriter's rules)
-            ts = k * self.dt
-            if self._first_ts is None:
-                self._first_ts = ts or 0.0
-            if ts < self._first_ts:
-                ts = self._first_ts
-            self._k = k
-            self._stamp = f"({ts:f})"
-        codec = self.codecs.get(sender)
-        if codec is None:  # one DBC parse; each sender binds its own counters to it
-            codec = self.codecs[sender] = Codec(self._db, frame=_Frame)
-        frame = codec.encode(msg, k * self.dt)
-        if type(frame) is _Frame:  # a classical frame of a standard ID, as the encoders make
-            head = self._heads.get(frame.arbitration_id)
-            if head is None:
-                head = self._heads[frame.arbitration_id] = \
-                    f" {self.channel} {frame.arbitration_id:03X}#"
-            self.file.write(f"{self._stamp}{head}{frame.data.hex().upper()} R\n")
-        else:  # the reference path's can.Message
-            self.file.write(candump_line(self._stamp, self.channel, frame))
+        try:  # (free in CPython 3.11 unless raised)
+            if k != self._k:  # the time stamp of this step (CanutilsLogWriter's rules)
+                ts = k * self.dt
+                if self._first_ts is None:
+                    self._first_ts = ts or 0.0
+                if ts < self._first_ts:
+                    ts = self._first_ts
+                self._k = k
+                self._stamp = f"({ts:f})"
+            codec = self.codecs.get(sender)
+            if codec is None:  # one DBC parse; each sender binds its own counters to it
+                codec = self.codecs[sender] = Codec(self._db, frame=_Frame)
+            frame = codec.encode(msg, k * self.dt)
+            if type(frame) is _Frame:  # a classical frame of a standard ID, as encoders make
+                head = self._heads.get(frame.arbitration_id)
+                if head is None:
+                    head = self._heads[frame.arbitration_id] = \
+                        f" {self.channel} {frame.arbitration_id:03X}#"
+                self.file.write(f"{self._stamp}{head}{frame.data.hex().upper()} R\n")
+            else:  # the reference path's can.Message
+                self.file.write(candump_line(self._stamp, self.channel, frame))
+        except OSError as exc:  # a full disk under the buffer names no file: this one does
+            if exc.filename is None:
+                exc.filename = str(self.path)
+            raise
         self.frames += 1
 
     def close(self) -> None:
-        """Flush and close the log."""
-        self.file.close()
+        """Flush and close the log (an OSError names it)."""
+        with naming(self.path):
+            self.file.close()

@@ -3,8 +3,11 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
+import errno
 import importlib
 import logging
+import signal
 import sys
 from typing import Any
 
@@ -38,14 +41,26 @@ class _VersionAction(argparse.Action):
 
     def __call__(self, parser: argparse.ArgumentParser, namespace: argparse.Namespace,
                  values: Any, option_string: str | None = None) -> None:
-        try:
-            print(f"dphil {_version()}", flush=True)  # to stdout, as argparse's own
-        except BrokenPipeError:  # `dphil --version | true`: console_main's quiet exit
-            raise
-        except OSError as exc:  # a full disk, say: one line, not a traceback
-            parser.exit(1, f"dphil: --version: cannot write to standard output: "
-                           f"{exc.strerror or exc}\n")
+        _write_stdout(f"dphil {_version()}\n")  # to stdout, as argparse's own
         parser.exit()
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse's parser, but a help text that cannot be written is an error: argparse drops
+    an OSError of that write (``dphil --help > /dev/full`` printed nothing and exited 0)."""
+
+    def print_help(self, file: Any = None) -> None:
+        _write_stdout(self.format_help(), file)
+
+
+def _write_stdout(text: str, file: Any = None) -> None:
+    """``text`` to ``file`` (default stdout), flushed: an OSError if it cannot be written
+    (:func:`console_main` makes it one line), also when stdout is closed."""
+    file = file or sys.stdout
+    if file is None:  # started with stdout closed (`>&-`)
+        raise OSError(errno.EBADF, "it is closed")
+    file.write(text)
+    file.flush()
 
 
 def _chosen(argv: list[str]) -> str | None:
@@ -63,7 +78,7 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
     """The top-level parser with every available subcommand registered, or only subcommand
     ``only`` (then no other subcommand's module is imported: ``dphil busload`` on a small log
     starts without the simulation's modules)."""
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="dphil",
         description="HIL bridge over CAN for DP ships with self-triggered thruster channels.",
     )
@@ -111,36 +126,43 @@ def main(argv: list[str] | None = None) -> int:
     except OSError as exc:  # a file could not be written (disk full, read-only): one line
         print(f"dphil {args.command}: {exc}", file=sys.stderr)
         return 1
-    except KeyboardInterrupt as exc:  # Ctrl-C (or SIGTERM) on any command: no traceback
-        term = isinstance(exc, Terminated)
-        print(f"dphil {args.command}: {'terminated (SIGTERM)' if term else 'interrupted'}",
-              file=sys.stderr)
-        return 143 if term else 130
+    except KeyboardInterrupt as exc:  # Ctrl-C (SIGTERM, SIGHUP) on any command: no traceback
+        signum = int(exc.signum if isinstance(exc, Terminated) else signal.SIGINT)
+        how = {int(signal.SIGTERM): "terminated (SIGTERM)", int(signal.SIGHUP): "hung up (SIGHUP)"}
+        with contextlib.suppress(OSError):  # after a SIGHUP the terminal may be gone
+            print(f"dphil {args.command}: {how.get(signum, 'interrupted')}", file=sys.stderr)
+        return 128 + signum
     finally:
-        if previous is not None:
-            import signal
-
-            signal.signal(signal.SIGTERM, previous)
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
 
 
 class Terminated(KeyboardInterrupt):
-    """SIGTERM, raised where the command is, as Ctrl-C is (commands that stop their nodes
-    cleanly, hil and the roles, install their own handlers over this one)."""
+    """SIGTERM or SIGHUP (a closed terminal or ssh session), raised where the command is, as
+    Ctrl-C is: the command's clean-up runs (commands that stop their nodes cleanly, hil and the
+    roles, install their own handlers over these)."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(signum)
+        self.signum = signum
 
 
 def _raise_terminated(signum: int, frame: object) -> None:
-    raise Terminated()
+    raise Terminated(signum)
 
 
-def _terminate_as_interrupt() -> Any:
-    """SIGTERM raises :class:`Terminated` while a command runs; the previous handler, or None
-    outside the main thread (where handlers cannot be set)."""
-    import signal
+#: what ends any command as Ctrl-C does (SIGQUIT keeps its core dump)
+TERMINATING = (signal.SIGTERM, signal.SIGHUP)
+
+
+def _terminate_as_interrupt() -> dict[int, Any]:
+    """SIGTERM and SIGHUP raise :class:`Terminated` while a command runs; the previous
+    handlers (none outside the main thread, where handlers cannot be set)."""
     import threading
 
     if threading.current_thread() is not threading.main_thread():
-        return None
-    return signal.signal(signal.SIGTERM, _raise_terminated)
+        return {}
+    return {sig: signal.signal(sig, _raise_terminated) for sig in TERMINATING}
 
 
 def console_main() -> int:
@@ -148,7 +170,10 @@ def console_main() -> int:
     without reacting to late signals (a burst of Ctrl-C must not turn a clean exit into a
     traceback during interpreter shutdown)."""
     try:
-        rc = main()
+        try:
+            rc = main()
+        except SystemExit as exc:  # argparse: --help, --version, a usage error
+            rc = exc.code if isinstance(exc.code, int) else 0 if exc.code is None else 2
         if sys.stdout is not None:  # None when started with stdout closed (`>&-`)
             sys.stdout.flush()
     except BrokenPipeError:  # `dphil ... | head`: the reader left; the files are written
@@ -156,6 +181,10 @@ def console_main() -> int:
 
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # no error at exit
         rc = 0
+    except OSError as exc:  # `dphil --help > /dev/full`: what was asked for is not written
+        _drop_stdout()
+        print(f"dphil: cannot write to standard output: {exc.strerror or exc}", file=sys.stderr)
+        rc = 1
     ignore_stop_signals()
     # the interpreter's last collection at exit would walk every object the command made
     # (0.1 s after a 300-s simulation).  Frozen, an object in a reference cycle is not
@@ -168,10 +197,17 @@ def console_main() -> int:
     return rc
 
 
+def _drop_stdout() -> None:
+    """Discard what stdout still holds (its flush at exit would fail again)."""
+    import os
+
+    with contextlib.suppress(OSError, ValueError, AttributeError):
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        sys.stdout.flush()
+
+
 def ignore_stop_signals() -> None:
     """From here on the process is ending: SIGINT, SIGTERM, SIGHUP and SIGQUIT are ignored."""
-    import signal
-
     from dphil.run.signals import STOP_SIGNALS
 
     for sig in STOP_SIGNALS:

@@ -25,7 +25,7 @@ from dphil.cli.role_codec import make_codec
 from dphil.config import ConfigError
 from dphil.control.triggers import policy_name
 from dphil.errors import BusError
-from dphil.jsonio import dumps
+from dphil.jsonio import dumps, whole_or_none
 from dphil.run.traces import save_trace
 
 EXIT_OK, EXIT_ERROR, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
@@ -312,7 +312,8 @@ def _write_outputs(role: str, args: argparse.Namespace, node: Any, port: Any, bu
     if args.mode == "realtime":
         report["lateness"] = lateness_stats(port.stats.lateness_s)
     if args.report_out:
-        Path(args.report_out).write_text(dumps(report, indent=1) + "\n")
+        with whole_or_none(Path(args.report_out)) as part:
+            part.write_text(dumps(report, indent=1) + "\n")
     if args.trace_out:
         save_trace(node, Path(args.trace_out))
 

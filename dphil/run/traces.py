@@ -8,9 +8,12 @@ from typing import Any
 
 import numpy as np
 
+from dphil.jsonio import whole_or_none
+
 
 def save_trace(node: Any, path: Path) -> None:
-    """The node's trace (and, for the controller, its transmissions) as npz."""
+    """The node's trace (and, for the controller, its transmissions) as npz, at ``path`` as
+    given (no ``.npz`` appended), whole or not at all: a stop or a full disk leaves no cut file."""
     arrays = {k: v for k, v in node.trace.items()}
     tx = getattr(node, "tx", None)
     if tx is not None:
@@ -19,7 +22,8 @@ def save_trace(node: Any, path: Path) -> None:
         arrays["tx_step"] = np.array([k for k, _, _ in tx], dtype=np.int64)
         arrays["tx_channel"] = np.array([CHANNELS.index(c) for _, c, _ in tx], dtype=np.int64)
         arrays["tx_value"] = np.array([v for _, _, v in tx], dtype=float)
-    np.savez(path, **arrays)
+    with whole_or_none(path) as part, open(part, "wb") as f:
+        np.savez(f, **arrays)
 
 
 def load_trace(path: Path) -> tuple[dict[str, np.ndarray], list[tuple[int, str, float]] | None]:

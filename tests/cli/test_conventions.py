@@ -93,8 +93,12 @@ def test_hil_stopped_by_a_signal_writes_what_it_ran(tmp_path, sig, rc):
     assert all(v is not None for v in summary["metrics"]["mai"].values())
 
 
-def test_sigterm_on_simulate_exits_143_with_one_line(tmp_path, monkeypatch, capsys):
-    """SIGTERM during `dphil simulate` ends it as Ctrl-C does (no traceback), exit 143."""
+@pytest.mark.parametrize("sig,rc,said", [("SIGTERM", 143, "terminated (SIGTERM)"),
+                                         ("SIGHUP", 129, "hung up (SIGHUP)")])
+def test_sigterm_or_sighup_on_simulate_ends_it_as_ctrl_c(tmp_path, monkeypatch, capsys, sig,
+                                                         rc, said):
+    """SIGTERM, or SIGHUP (the terminal or ssh session closed), during `dphil simulate` ends it
+    as Ctrl-C does: one line, no traceback, exit 128 + the signal, no trace spool left."""
     import os
     import signal
 
@@ -102,15 +106,17 @@ def test_sigterm_on_simulate_exits_143_with_one_line(tmp_path, monkeypatch, caps
 
     def bar(*args, **kwargs):
         def update(step, n_steps, frames):
-            os.kill(os.getpid(), signal.SIGTERM)  # arrives in the middle of the run
+            if step == 100:
+                os.kill(os.getpid(), getattr(signal, sig))  # arrives in the middle of the run
         return update, lambda: None
 
     monkeypatch.setattr(progress, "progress_bar", bar)
-    before = signal.getsignal(signal.SIGTERM)
-    assert main(["simulate", "--duration", "5", "--no-plots", "--out", str(tmp_path)]) == 143
+    before = {s: signal.getsignal(s) for s in (signal.SIGTERM, signal.SIGHUP)}
+    assert main(["simulate", "--duration", "5", "--no-plots", "--out", str(tmp_path)]) == rc
     err = capsys.readouterr().err
-    assert "terminated (SIGTERM)" in err and "Traceback" not in err
-    assert signal.getsignal(signal.SIGTERM) is before  # the handler is put back
+    assert said in err and "Traceback" not in err
+    assert {s: signal.getsignal(s) for s in before} == before  # the handlers are put back
+    assert not list(tmp_path.glob(".traces-*"))  # the spool went with the run
 
 
 def test_ready_timeout_and_json_out_flags():
@@ -212,12 +218,25 @@ def test_a_run_with_stdout_closed_exits_cleanly(tmp_path):
     assert res.returncode == 0 and res.stderr == "", res.stderr
 
 
-def test_version_to_a_full_disk_is_one_line():
-    res = subprocess.run(f"{sys.executable} -m dphil --version > /dev/full", shell=True,
+_FULL, _CLOSED = ("> /dev/full", "No space left on device"), (">&-", "it is closed")
+
+
+@pytest.mark.parametrize("args,to,why", [("--version", *_FULL), ("--version", *_CLOSED),
+                                         ("--help", *_FULL), ("simulate --help", *_CLOSED),
+                                         ("busload -h", *_FULL), ("", *_CLOSED)])
+def test_what_cannot_be_printed_is_one_line(args, to, why):
+    """Version or help to a full disk or a closed stdout: argparse drops the error (exit 0, no
+    word); here one line and exit 1."""
+    res = subprocess.run(f"{sys.executable} -m dphil {args} {to}", shell=True,
                          capture_output=True, text=True)
     assert res.returncode == 1 and "Traceback" not in res.stderr, res.stderr
-    assert res.stderr.strip().splitlines() == [
-        "dphil: --version: cannot write to standard output: No space left on device"]
+    assert res.stderr.strip().splitlines() == [f"dphil: cannot write to standard output: {why}"]
+
+
+def test_help_to_a_reader_that_leaves_is_quiet():
+    res = subprocess.run(f"{sys.executable} -m dphil simulate --help | head -1", shell=True,
+                         capture_output=True, text=True)
+    assert res.stdout.startswith("usage: dphil simulate") and res.stderr == "", res.stderr
 
 
 def test_a_file_that_cannot_be_written_is_one_line(tmp_path, monkeypatch, capsys):
