@@ -23,7 +23,7 @@ codec = Codec.from_dbc()
 ecu = make_node("ecu1", sc)  # the node: messages in, messages out, no bus, no clock
 ecu_bus = can.Bus(interface="virtual", channel="your-bus")
 port = BusPort(ecu, ecu_bus, codec, accepted_ids("ecu1", codec))  # the node on the bus
-steps = 200  # 2 s of 10-ms steps
+steps = 100  # 1 s of 10-ms steps
 ecu.start(steps)
 runner = threading.Thread(target=run_realtime, args=(port, steps, sc.run.dt_s, time.monotonic()))
 runner.start()

@@ -13,9 +13,13 @@ from dphil.cli.main import main
 
 
 def _sender(channel: str, n: int, started: threading.Event) -> None:
+    from can.interfaces import virtual
+
     bus = can.Bus(interface="virtual", channel=channel)
     started.wait(5)
-    time.sleep(0.3)  # the meter is listening
+    deadline = time.monotonic() + 30.0
+    while len(virtual.channels.get(channel, ())) < 2 and time.monotonic() < deadline:
+        time.sleep(0.005)  # until the meter's bus is on the channel (python-can's own list)
     for k in range(n):
         data = bytes((k * 7 + i) & 0xFF for i in range(k % 9))
         bus.send(can.Message(arbitration_id=0x100 + k % 5, data=data, is_extended_id=False))
@@ -33,7 +37,7 @@ def test_live_equals_the_log_of_the_same_frames(suffix, tmp_path, capsys):
     th.start()
     started.set()
     live_json, rec = tmp_path / "live.json", tmp_path / f"rec{suffix}"
-    assert main(["busload", "-i", "virtual", "-c", channel, "--duration", "2", "--quiet",
+    assert main(["busload", "-i", "virtual", "-c", channel, "--duration", "1", "--quiet",
                  "--json", str(live_json), "--log", str(rec)]) == 0
     th.join(5)
     log_json = tmp_path / "log.json"

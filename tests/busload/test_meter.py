@@ -212,7 +212,7 @@ def test_listener_on_a_bus_with_notifier() -> None:
         can.Bus(interface="virtual", channel=channel) as rx,
         can.Bus(interface="virtual", channel=channel) as tx,
     ):
-        notifier = can.Notifier(rx, [meter])
+        notifier = can.Notifier(rx, [meter], timeout=0.05)  # its stop waits one timeout
         try:
             for i in range(20):
                 tx.send(

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import subprocess
 import sys
 from fractions import Fraction
 
@@ -54,16 +53,13 @@ def _roundtrip(msg):
 # --- the DBC ---------------------------------------------------------------------------------
 
 
-def test_dbc_loads_strict_and_dumps() -> None:
+def test_dbc_loads_strict_and_dumps(monkeypatch, capsys) -> None:
     path = dbc_path()
     assert path.name == "dphil.dbc"
     db = cantools.database.load_file(str(path), strict=True)
-    out = subprocess.run(
-        [sys.executable, "-m", "cantools", "dump", str(path)],
-        capture_output=True,
-        text=True,
-        check=True,
-    ).stdout
+    monkeypatch.setattr(sys, "argv", ["cantools", "dump", str(path)])  # `cantools dump`, here
+    cantools._main()  # (an error would be SystemExit)
+    out = capsys.readouterr().out
     for msg in db.messages:
         assert msg.name in out
         assert msg.comment, f"{msg.name} has no CM_ comment"

@@ -35,6 +35,7 @@ def ecu_on_bus(paper):
                           args=(port, 6000, 0.01, time.monotonic(), stop), daemon=True)
     th.start()
     network = canopen.Network()
+    network.NOTIFIER_CYCLE = 0.05  # its reader's recv timeout: the teardown waits for it (1 s)
     network.connect(interface="virtual", channel=channel)
     remote = canopen.RemoteNode(0x11, canopen.ObjectDictionary())
     network.add_node(remote)
