@@ -8,8 +8,7 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from dphil.errors import naming
-from dphil.jsonio import write_json
+from dphil.jsonio import whole_or_none, write_json
 from dphil.report.npz import write_timeseries
 from dphil.run.schema import RunSummary
 from dphil.run.signals import signals_blocked
@@ -78,8 +77,8 @@ def write_run(res: RunResult, out: Path, plots: bool = True,
 
 
 def _write_transmissions(res: RunResult, path: Path) -> None:
-    """transmissions.csv: each command frame's time, channel and value."""
-    with naming(path), open(path, "w", newline="") as fh:
+    """transmissions.csv: each command frame's time, channel and value (whole or not at all)."""
+    with whole_or_none(path) as part, open(part, "w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(["t_s", "channel", "value"])
         dt = res.scenario.run.dt_s

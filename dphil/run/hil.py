@@ -100,6 +100,7 @@ def run_hil(sc: Scenario, opts: HilOptions, out: Path | None = None,
             monitor.note_dropped(rx.dropped(), rx.rcvbuf_bytes)
         mon_bus.shutdown()
         monitor.stop()
+    monitor.check_written()
     res = _run_result(sc, opts, ports, n, wall, seed)
     if interrupted:
         res = _steps_done(res)

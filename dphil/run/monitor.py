@@ -3,6 +3,7 @@ the bus itself, on sim time in lockstep."""
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import logging
 from pathlib import Path
@@ -42,6 +43,10 @@ class Monitor(can.Listener):
                                   names=Names.from_dbc(dbc_path()))
         self._accounting = BlockMeter(self.meter)  # the stuffing of a block of frames at once
         self.writer = open_writer(log_path, channel) if log_path else None
+        self.log_path = log_path
+        #: the log could not be written (a full disk): the frames are still measured, and
+        #: :meth:`check_written` raises it, naming the log
+        self.write_error: OSError | None = None
         self.frames = 0
         self.dt = dt_s
         codec = Codec.from_dbc()
@@ -71,7 +76,27 @@ class Monitor(can.Listener):
         self.frames += 1
         self._accounting.on_message_received(msg)
         if self.writer is not None:
-            self.writer.on_message_received(msg)
+            try:
+                self.writer.on_message_received(msg)
+            except OSError as exc:  # raised where the run is (the notifier's: on_error)
+                self._log_failed(exc)
+                raise
+
+    def _log_failed(self, exc: OSError) -> None:
+        """The log could not be written: no more writes to it, the error kept (named)."""
+        if exc.filename is None:  # a full disk under the writer's buffer names no file
+            exc.filename = str(self.log_path)
+        if self.write_error is None:
+            self.write_error = exc
+        writer, self.writer = self.writer, None
+        if writer is not None:
+            with contextlib.suppress(OSError, ValueError):  # what is left fails again
+                writer.stop()
+
+    def check_written(self) -> None:
+        """Raise the error that stopped the log, if one did (after :meth:`stop`)."""
+        if self.write_error is not None:
+            raise self.write_error
 
     def note_dropped(self, frames: int | None, rcvbuf_bytes: int) -> None:
         """Frames the kernel dropped on the monitor's socket (dphil.canbus.rxqueue; None: it
@@ -84,7 +109,8 @@ class Monitor(can.Listener):
                         rcvbuf_bytes // 2048)
 
     def on_error(self, exc: Exception) -> None:  # never let the notifier thread die
-        self.meter.on_error(exc)
+        if exc is not self.write_error:  # that one is the run's error (check_written)
+            self.meter.on_error(exc)
 
     def stop(self) -> None:
         for m in self._held:  # plant frames after the last sync: the step after it
@@ -92,7 +118,10 @@ class Monitor(can.Listener):
         self._held = []
         self._accounting.flush()
         if self.writer is not None:
-            self.writer.stop()
+            try:
+                self.writer.stop()
+            except OSError as exc:  # its last buffer: check_written raises it
+                self._log_failed(exc)
 
 
 def _stamped(msg: can.Message, t: float) -> can.Message:

@@ -273,8 +273,13 @@ def run_processes(sc: Scenario, opts: HilOptions, out: Path | None, progress: An
             plant.proc.release()
         group.wait_ready([plant], timeout_s=opts.ready_wait_s())
         mon, n = watch.monitor, sc.run.n_steps  # the monitor's count (the meter's lags a block)
-        group.wait_all(timeout_s=None, on_poll=None if progress is None else (
-            lambda: progress(min(n - 1, mon.frames // 9), n, mon.frames)))  # rough
+
+        def poll() -> None:
+            mon.check_written()  # bus.log could not be written (a full disk): stop the run
+            if progress is not None:
+                progress(min(n - 1, mon.frames // 9), n, mon.frames)  # rough
+
+        group.wait_all(timeout_s=None, on_poll=poll)
         wall = time.perf_counter() - t0
     except BaseException:
         stopped = group.stop()
@@ -285,6 +290,7 @@ def run_processes(sc: Scenario, opts: HilOptions, out: Path | None, progress: An
         raise
     watch.close(read_all_s=opts.timeout_s)
     group.stop()
+    watch.monitor.check_written()
     return _collect(sc, opts, work, wall, watch)
 
 

@@ -259,3 +259,4 @@ def test_a_file_that_cannot_be_written_is_one_line(tmp_path, monkeypatch, capsys
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "No space left" in err[0] and "transmissions.csv" in err[0], err
     assert not (out / "summary.json").exists()
+    assert not list(out.glob("transmissions.csv*"))  # no cut file (nor its .part) left

@@ -87,3 +87,54 @@ def test_a_nodes_drops_are_a_warning(monkeypatch: pytest.MonkeyPatch, caplog) ->
     assert res.summary()["busload"]["rx_dropped"] == 0
     warned = [r.getMessage() for r in caplog.records if "received frames" in r.getMessage()]
     assert len(warned) == 8 and any("the controller's socket dropped 5" in w for w in warned)
+
+
+def _frame(k: int) -> can.Message:
+    return can.Message(timestamp=k * 0.01, arbitration_id=0x101, data=b"\x01\x02\x03\x04",
+                       is_extended_id=False)
+
+
+def test_a_log_that_cannot_be_written_stops_the_run_naming_it() -> None:
+    """/dev/full fails the write that reaches it: raised where the run is, named; the frames
+    are still measured, the log is not written again, and the error is kept for the end of
+    the run (the notifier's thread hands it to on_error, which is not a listener error)."""
+    from pathlib import Path
+
+    mon = Monitor(Path("/dev/full"), "vcan0", 250_000, "exact")
+    with pytest.raises(OSError) as caught:
+        for k in range(100_000):  # more than the writer's buffer holds
+            mon.on_message_received(_frame(k))
+    assert caught.value.filename == "/dev/full"
+    mon.on_error(caught.value)  # as python-can's Notifier does
+    failed_at = k
+    for j in range(failed_at + 1, failed_at + 11):  # later: measured, not written, no error
+        mon.on_message_received(_frame(j))
+    mon.stop()
+    assert mon.meter.report().data["total"]["frames"] == failed_at + 11
+    assert mon.meter.report().data["listener_errors"] == 0
+    with pytest.raises(OSError) as again:
+        mon.check_written()
+    assert again.value is caught.value
+
+
+def test_a_log_whose_last_buffer_cannot_be_written_is_an_error_at_the_end() -> None:
+    from pathlib import Path
+
+    mon = Monitor(Path("/dev/full"), "vcan0", 250_000, "exact")
+    mon.on_message_received(_frame(0))  # fits in the buffer
+    mon.stop()  # (no exception here: it would replace one on its way out)
+    with pytest.raises(OSError) as caught:
+        mon.check_written()
+    assert caught.value.filename == "/dev/full"
+
+
+@pytest.mark.parametrize("interface", ["inproc", "virtual"])
+def test_hil_on_a_full_disk_stops_naming_its_bus_log(tmp_path, monkeypatch, interface) -> None:
+    import dphil.run.monitor as monitor
+
+    monkeypatch.setattr(monitor, "open_writer",
+                        lambda path, channel: can.CanutilsLogWriter("/dev/full", channel))
+    sc = load_scenario("paper", ["run.duration_s=20"])
+    with pytest.raises(OSError) as caught:
+        run_hil(sc, HilOptions(interface=interface), tmp_path)
+    assert caught.value.filename == str(tmp_path / "bus.log")
