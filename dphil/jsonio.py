@@ -6,9 +6,11 @@ how every output file that must not be left cut is written (JSON, timeseries.npz
 from __future__ import annotations
 
 import contextlib
+import errno
 import json
 import math
 import os
+import stat
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -34,15 +36,53 @@ def dumps(data: Any, indent: int | None = 2) -> str:
 
 @contextlib.contextmanager
 def whole_or_none(path: Path) -> Iterator[Path]:
-    """Yields ``path.part`` to write; renamed to ``path`` when the block completes, removed
-    whatever happens: a stop or a full disk leaves no cut file.  An OSError names ``path``."""
-    part = path.with_name(path.name + ".part")
+    """Yields a new ``.part`` file beside ``path`` to write; renamed to ``path`` when the block
+    completes, removed whatever happens: a stop or a full disk leaves no cut file.  An OSError
+    names ``path``.  A symlink keeps pointing where it did (the file it points to is
+    replaced), and a path that is not a regular file (``/dev/null``, a FIFO, ``/dev/stdout``)
+    is written through as it is, never replaced."""
+    target = _regular_target(Path(path))
+    if target is None:
+        with naming(path):
+            yield Path(path)
+        return
+    part = _new_part(target, path)
     try:
         with naming(path):
             yield part
-            os.replace(part, path)
+            os.replace(part, target)
     finally:
         part.unlink(missing_ok=True)
+
+
+def _regular_target(path: Path) -> Path | None:
+    """The file that writing ``path`` replaces (where a symlink points), or None if ``path``
+    is something other than a regular file, to be written through."""
+    try:
+        mode = os.stat(path).st_mode  # through symlinks
+    except FileNotFoundError:
+        mode = None  # a new file (or a symlink to one)
+    except OSError:
+        return path  # (its error comes when it is written, naming it)
+    if mode is not None and not stat.S_ISREG(mode):
+        return None
+    return Path(os.path.realpath(path))
+
+
+def _new_part(target: Path, path: Path) -> Path:
+    """A part file beside ``target`` that did not exist (``NAME.part``, else ``NAME.1.part``,
+    ...): one the user has is never overwritten; created with the usual permissions."""
+    for i in range(1000):
+        part = target.with_name(f"{target.name}.part" if i == 0 else f"{target.name}.{i}.part")
+        try:
+            os.close(os.open(part, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666))
+        except FileExistsError:
+            continue
+        except OSError as exc:
+            exc.filename = str(path)
+            raise
+        return part
+    raise FileExistsError(errno.EEXIST, "1000 part files beside it", str(path))
 
 
 def write_json(path: Path, data: Any) -> Path:

@@ -29,3 +29,35 @@ def test_a_full_disk_names_the_file_and_leaves_the_earlier_one_whole(tmp_path, m
     assert exc.value.errno == 28 and exc.value.filename == str(path)
     assert json.loads(path.read_text()) == {"run": 1}  # not cut
     assert sorted(p.name for p in tmp_path.iterdir()) == ["summary.json"]  # no .part left
+
+
+def test_a_symlink_keeps_pointing_where_it_did(tmp_path):
+    real = write_json(tmp_path / "real.json", {"run": 1})
+    link = tmp_path / "link.json"
+    link.symlink_to(real.name)
+    write_json(link, {"run": 2})
+    assert link.is_symlink() and json.loads(real.read_text()) == {"run": 2}
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["link.json", "real.json"]
+
+
+def test_a_device_is_written_through_never_replaced(tmp_path):
+    """(As root, replacing ``--report-out /dev/null`` would have replaced the system's.)"""
+    import os
+    import stat
+
+    link = tmp_path / "out.json"
+    link.symlink_to("/dev/null")
+    write_json(link, {"run": 1})
+    assert link.is_symlink() and stat.S_ISCHR(os.stat("/dev/null").st_mode)
+    (tmp_path / "full").symlink_to("/dev/full")
+    with pytest.raises(OSError) as exc:  # and a device that fails says so, named
+        write_json(tmp_path / "full", {"run": 1})
+    assert exc.value.errno == 28 and exc.value.filename == str(tmp_path / "full")
+    assert (tmp_path / "full").is_symlink() and stat.S_ISCHR(os.stat("/dev/full").st_mode)
+
+
+def test_a_part_file_the_user_has_is_left_alone(tmp_path):
+    (tmp_path / "summary.json.part").write_text("mine")
+    write_json(tmp_path / "summary.json", {"run": 1})
+    assert (tmp_path / "summary.json.part").read_text() == "mine"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["summary.json", "summary.json.part"]
