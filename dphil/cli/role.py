@@ -18,6 +18,7 @@ from dphil.cli.common import (
     add_fd_args,
     add_scenario_args,
     bitrate_arg,
+    check_period,
     fd_kwargs,
     scenario_from_args,
 )
@@ -96,6 +97,8 @@ def _check_flags(args: argparse.Namespace) -> None:
     for flag, path in (("--report-out", args.report_out), ("--trace-out", args.trace_out)):
         if path is not None and not Path(path).resolve().parent.is_dir():
             raise ValueError(f"{flag} {path}: its directory does not exist")
+        if path is not None and Path(path).is_dir():
+            raise ValueError(f"{flag} {path}: is a directory (a file is written there)")
 
 
 def _open_role_bus(role: str, args: argparse.Namespace, codec: FrameCodec,
@@ -165,6 +168,7 @@ def run_role(role: str, args: argparse.Namespace, arm_needed: bool = False) -> i
         sc = scenario_from_args(args)
         codec = make_codec(args, role)
         trigger = policy_name(getattr(args, "trigger", "self"))
+        check_period(getattr(args, "period", None), trigger, sc)  # as simulate and hil do
         node = make_node(role, sc, trigger, getattr(args, "period", None))
         limits = _limits(role, args) if role == "controller" else None
         _check_flags(args)

@@ -284,9 +284,15 @@ def test_fault_injection_refused_on_hardware(monkeypatch, capsys):
 
 @pytest.mark.parametrize("flag,value", [("--timeout", "nan"), ("--timeout", "-1"),
                                         ("--start-at", "nan"), ("--start-at", "1e20"),
-                                        ("--alive-timeout", "inf")])
+                                        ("--alive-timeout", "inf"),
+                                        # periodic with a NaN period held its first command
+                                        # for the whole run (review)
+                                        ("--period", "nan"), ("--period", "-1"),
+                                        ("--period", "0.001"), ("--report-out", "/tmp")])
 def test_bad_timing_flags_refused_before_the_bus_opens(flag, value, monkeypatch, capsys):
-    rc, frames = frames_of_role(["controller", "--arm", flag, value], monkeypatch, "t-timing")
+    periodic = ["--trigger", "periodic"] if flag == "--period" else []
+    rc, frames = frames_of_role(["controller", "--arm", *periodic, flag, value], monkeypatch,
+                                "t-timing")
     assert rc == 2 and frames == []
     err = capsys.readouterr().err
     assert flag in err and "opened" not in err
