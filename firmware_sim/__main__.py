@@ -16,8 +16,9 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    from dphil.cli.main import ignore_stop_signals
+    from dphil.run.signals import ignore_stop_signals, process_ends_with_command
 
+    process_ends_with_command()  # a late signal after the stop sequence is ignored
     rc = main()
     ignore_stop_signals()
     sys.exit(rc)

@@ -181,7 +181,7 @@ def run(args: argparse.Namespace) -> int:
     from dphil.errors import DphilError, SafetyError, UsageError
     from dphil.report.output import clear_outputs
     from dphil.run.hil import run_hil
-    from dphil.run.signals import StopSignals
+    from dphil.run.signals import StopSignals, begin_stop
 
     sc = scenario_or_report(args, "hil")
     if sc is None:
@@ -217,7 +217,7 @@ def run(args: argparse.Namespace) -> int:
             return signals.exit_code()
         finally:
             close()
-        signals.stopping()  # writing the outputs is not cut short by a second signal
+        begin_stop(signals)  # writing the outputs is not cut short by a later signal
         summary = _write(res, out, args)
         if args.json:
             print(dumps(summary))

@@ -133,8 +133,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"dphil {args.command}: {how.get(signum, 'interrupted')}", file=sys.stderr)
         return 128 + signum
     finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
+        _after_command(previous)
 
 
 class Terminated(KeyboardInterrupt):
@@ -165,10 +164,25 @@ def _terminate_as_interrupt() -> dict[int, Any]:
     return {sig: signal.signal(sig, _raise_terminated) for sig in TERMINATING}
 
 
+def _after_command(previous: dict[int, Any]) -> None:
+    """The handlers from before the command; in the ``dphil`` command, which ends now, every
+    stop signal ignored instead (a late one was a traceback or a kill at exit)."""
+    from dphil.run.signals import StopSignals, ignore_stop_signals
+
+    if StopSignals.process_ends:
+        ignore_stop_signals()
+        return
+    for sig, handler in previous.items():
+        signal.signal(sig, handler)
+
+
 def console_main() -> int:
     """The ``dphil`` command (and ``python -m dphil``): :func:`main`, then the process ends
     without reacting to late signals (a burst of Ctrl-C must not turn a clean exit into a
     traceback during interpreter shutdown)."""
+    from dphil.run.signals import ignore_stop_signals, process_ends_with_command
+
+    process_ends_with_command()
     try:
         try:
             rc = main()
@@ -204,14 +218,6 @@ def _drop_stdout() -> None:
     with contextlib.suppress(OSError, ValueError, AttributeError):
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         sys.stdout.flush()
-
-
-def ignore_stop_signals() -> None:
-    """From here on the process is ending: SIGINT, SIGTERM, SIGHUP and SIGQUIT are ignored."""
-    from dphil.run.signals import STOP_SIGNALS
-
-    for sig in STOP_SIGNALS:
-        signal.signal(sig, signal.SIG_IGN)
 
 
 if __name__ == "__main__":

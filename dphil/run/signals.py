@@ -42,12 +42,48 @@ def signals_blocked() -> Iterator[None]:
 #: a swallowed stop signal is sent again after this long
 REDELIVER_S = 0.005
 
+def process_ends_with_command() -> None:
+    """This process ends when its command returns (the ``dphil`` command, not a library
+    caller): a stop signal after a stop sequence has nothing left to stop, so
+    :meth:`StopSignals.restore` ignores the stop signals from then on instead of putting back
+    the handlers from before (under which a late Ctrl-C was a traceback, a SIGTERM a kill)."""
+    StopSignals.process_ends = True
+
+
+def ignore_stop_signals() -> None:
+    """From here on the process is ending: SIGINT, SIGTERM, SIGHUP and SIGQUIT are ignored."""
+    for sig in STOP_SIGNALS:
+        signal.signal(sig, signal.SIG_IGN)
+
+
+def begin_stop(signals: StopSignals) -> bool:
+    """``signals.stopping()``, also when a signal lands as it is called (its KeyboardInterrupt
+    is raised on entry to the call, before the stop has begun: the stop sequence after it
+    would be skipped); True if one did."""
+    landed = False
+    while True:
+        try:
+            signals.stopping()
+            return landed
+        except KeyboardInterrupt:
+            landed = True
+
 
 class StopSignals:
     """Install with :meth:`install`; call :meth:`stopping` first thing when the stop sequence
-    begins (after that no signal raises); :meth:`restore` puts the old handlers back."""
+    begins (after that no signal raises: :func:`begin_stop`); :meth:`restore` puts the old
+    handlers back."""
+
+    #: set by :func:`process_ends_with_command` (the ``dphil`` command, not a library caller)
+    process_ends = False
+    #: the installed instance (the innermost), whose stops :func:`step_held` holds
+    active: StopSignals | None = None
 
     def __init__(self) -> None:
+        self.hold = _Hold(self)  # ``with signals.hold:`` a stop waits for the block's end
+        self._held = 0  # blocks inside ``hold`` now
+        self._pending = False  # a stop came inside one: raised at its end
+        self._outer: StopSignals | None = None
         self.received = 0
         self.first: int | None = None  # the signal that stopped the run
         self._raised = False  # the KeyboardInterrupt of the first signal is on its way
@@ -67,6 +103,7 @@ class StopSignals:
         for sig in STOP_SIGNALS:
             self._old[sig] = signal.signal(sig, self._on_signal)
         self._old_hook, sys.unraisablehook = sys.unraisablehook, self._on_unraisable
+        self._outer, StopSignals.active = StopSignals.active, self
         self._installed = True
         return True
 
@@ -75,7 +112,18 @@ class StopSignals:
         if not (self._stopping or self._raised):
             self.first = signum
             self._raised = True
+            if self._held:  # a node's step is not cut in two: the stop comes at its end
+                self._pending = True
+                return
             raise KeyboardInterrupt
+
+    def _release(self) -> None:
+        """The end of a held block: the stop that came inside it, now."""
+        self._held -= 1
+        if self._pending and not self._held:
+            self._pending = False
+            if not self._stopping:
+                raise KeyboardInterrupt
 
     def _on_unraisable(self, unraisable: Any) -> None:
         """Our KeyboardInterrupt, swallowed: the signal once more (counted once)."""
@@ -116,14 +164,56 @@ class StopSignals:
 
     def restore(self) -> None:
         """The handlers from before :meth:`install` (a second call changes nothing; restore
-        nested instances in the reverse order of their installs)."""
+        nested instances in the reverse order of their installs); in the ``dphil`` command
+        (:func:`process_ends_with_command`), the stop signals ignored instead, unless an
+        outer instance's."""
         self._cancel()
         if not self._installed:
             return
         self._installed = False
+        if StopSignals.active is self:
+            StopSignals.active = self._outer
         for sig, old in self._old.items():
-            signal.signal(sig, old)
+            outer = isinstance(getattr(old, "__self__", None), StopSignals)
+            signal.signal(sig, signal.SIG_IGN if self.process_ends and not outer else old)
         self._old = {}
         if sys.unraisablehook == self._on_unraisable:  # not replaced since: ours to put back
             sys.unraisablehook = self._old_hook or sys.__unraisablehook__
         self._old_hook = None
+
+
+class _Hold:
+    """``with signals.hold:``: a stop signal inside the block stops the run at its end."""
+
+    __slots__ = ("_signals",)
+
+    def __init__(self, signals: StopSignals) -> None:
+        self._signals = signals
+
+    def __enter__(self) -> None:
+        self._signals._held += 1
+
+    def __exit__(self, *exc: object) -> None:
+        self._signals._release()
+
+
+class _NoHold:
+    __slots__ = ()
+
+    def __enter__(self) -> None:
+        return None
+
+    def __exit__(self, *exc: object) -> None:
+        return None
+
+
+_NO_HOLD = _NoHold()
+
+
+def step_held() -> _Hold | _NoHold:
+    """A context for one node's step (and its catch-up): a stop signal inside it stops the
+    run at its end, so that a stopped run's trace has a row for every step whose commands
+    were recorded (a KeyboardInterrupt inside ``catch_up`` lost the row).  Nothing where no
+    :class:`StopSignals` is installed (``dphil simulate``: Ctrl-C stops it anywhere)."""
+    active = StopSignals.active
+    return _NO_HOLD if active is None else active.hold

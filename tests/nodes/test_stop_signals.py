@@ -94,6 +94,7 @@ def test_signals_always_leave_pitch_at_zero(first, second, delay_s, rc, tmp_path
     assert report["safety"]["armed"] is True
     import numpy as np  # the trace holds every step that was run, also the last ones
 
-    with np.load(tmp_path / "trace.npz") as tr:
-        rows = int(np.isfinite(tr["lambda_hat"]).all(axis=1).sum())
-        assert tr["tx_step"].size and rows >= int(tr["tx_step"].max()) + 1, rows
+    with np.load(tmp_path / "trace.npz") as tr:  # (no row before the first measurement)
+        finite = np.isfinite(tr["lambda_hat"]).all(axis=1)
+        last, first = int(tr["tx_step"].max()), int(np.argmax(finite))
+        assert tr["tx_step"].size and finite[first:last + 1].all(), (first, last)
