@@ -7,7 +7,6 @@ import contextlib
 import errno
 import importlib
 import logging
-import signal
 import sys
 from typing import Any
 
@@ -112,7 +111,13 @@ def main(argv: list[str] | None = None) -> int:
     if not getattr(args, "func", None):
         parser.print_help()
         return 2
-    previous = _terminate_as_interrupt()
+    from dphil.run.signals import StopSignals, begin_stop
+
+    # SIGINT, SIGTERM, SIGHUP, SIGQUIT: the first stops the command (its clean-up runs, as
+    # for Ctrl-C), every later one is only counted, so that the clean-up is not cut short
+    # (commands that stop nodes, hil and the roles, install their own over these)
+    signals = StopSignals()
+    installed = signals.install()
     try:
         return int(args.func(args) or 0)
     except UsageError as exc:  # what the user gave is wrong: one line, no traceback
@@ -126,54 +131,16 @@ def main(argv: list[str] | None = None) -> int:
     except OSError as exc:  # a file could not be written (disk full, read-only): one line
         print(f"dphil {args.command}: {exc}", file=sys.stderr)
         return 1
-    except KeyboardInterrupt as exc:  # Ctrl-C (SIGTERM, SIGHUP) on any command: no traceback
-        signum = int(exc.signum if isinstance(exc, Terminated) else signal.SIGINT)
-        how = {int(signal.SIGTERM): "terminated (SIGTERM)", int(signal.SIGHUP): "hung up (SIGHUP)"}
+    except KeyboardInterrupt:  # Ctrl-C (SIGTERM, SIGHUP, SIGQUIT) on any command
+        begin_stop(signals)  # (later signals only counted: this line is written)
+        code = signals.exit_code()
+        how = {143: "terminated (SIGTERM)", 129: "hung up (SIGHUP)", 131: "quit (SIGQUIT)"}
         with contextlib.suppress(OSError):  # after a SIGHUP the terminal may be gone
-            print(f"dphil {args.command}: {how.get(signum, 'interrupted')}", file=sys.stderr)
-        return 128 + signum
+            print(f"dphil {args.command}: {how.get(code, 'interrupted')}", file=sys.stderr)
+        return code
     finally:
-        _after_command(previous)
-
-
-class Terminated(KeyboardInterrupt):
-    """SIGTERM or SIGHUP (a closed terminal or ssh session), raised where the command is, as
-    Ctrl-C is: the command's clean-up runs (commands that stop their nodes cleanly, hil and the
-    roles, install their own handlers over these)."""
-
-    def __init__(self, signum: int) -> None:
-        super().__init__(signum)
-        self.signum = signum
-
-
-def _raise_terminated(signum: int, frame: object) -> None:
-    raise Terminated(signum)
-
-
-#: what ends any command as Ctrl-C does (SIGQUIT keeps its core dump)
-TERMINATING = (signal.SIGTERM, signal.SIGHUP)
-
-
-def _terminate_as_interrupt() -> dict[int, Any]:
-    """SIGTERM and SIGHUP raise :class:`Terminated` while a command runs; the previous
-    handlers (none outside the main thread, where handlers cannot be set)."""
-    import threading
-
-    if threading.current_thread() is not threading.main_thread():
-        return {}
-    return {sig: signal.signal(sig, _raise_terminated) for sig in TERMINATING}
-
-
-def _after_command(previous: dict[int, Any]) -> None:
-    """The handlers from before the command; in the ``dphil`` command, which ends now, every
-    stop signal ignored instead (a late one was a traceback or a kill at exit)."""
-    from dphil.run.signals import StopSignals, ignore_stop_signals
-
-    if StopSignals.process_ends:
-        ignore_stop_signals()
-        return
-    for sig, handler in previous.items():
-        signal.signal(sig, handler)
+        if installed:  # the handlers from before; in the dphil command, which ends now,
+            signals.restore()  # the stop signals ignored (process_ends_with_command)
 
 
 def console_main() -> int:

@@ -72,6 +72,7 @@ def run(args: argparse.Namespace) -> int:
     from dphil.cli.progress import progress_bar
     from dphil.report.figpool import FigurePool
     from dphil.report.output import clear_outputs, write_run
+    from dphil.run.signals import stops_held
     from dphil.run.sim import simulate
 
     sc = scenario_or_report(args, "simulate")
@@ -112,7 +113,8 @@ def run(args: argparse.Namespace) -> int:
             summary = write_run(res, out, plots=not args.no_plots, pool=pool)
             del res
         finally:
-            shutil.rmtree(spool, ignore_errors=True)
+            with stops_held():  # a stop signal now comes after the spool is gone
+                shutil.rmtree(spool, ignore_errors=True)
     from dphil.report.html import write_report
 
     summary["report"] = write_report(out, plots=not args.no_plots).name

@@ -99,6 +99,7 @@ class FigurePool:
         self._ex: ProcessPoolExecutor | None = None
         self._launched = False
         self._early: dict[str, tuple[Path, Future[str]]] = {}
+        self._outs: set[Path] = set() if out is None else {out}  # where workers may write
 
     def launch(self) -> None:
         """Start the workers (once; :meth:`start` does it too): they import matplotlib and
@@ -139,6 +140,7 @@ class FigurePool:
         self.launch()
         if self._ex is None:
             return lambda: draw_all(data, out)
+        self._outs.add(out)
         ex = self._ex
         jobs = {name: job for name, (where, job) in self._early.items() if where == out}
         rank = {name: i for i, name in enumerate(SLOWEST_FIRST)}
@@ -174,6 +176,8 @@ class FigurePool:
         if ex is not None:
             with signals_blocked():  # a second Ctrl-C must not cut the shutdown short
                 _stop(ex, kill=abort)
+                if abort:  # a killed worker leaves the figure it was writing
+                    _remove_parts(self._outs)
 
     def __enter__(self) -> FigurePool:
         return self
@@ -181,6 +185,16 @@ class FigurePool:
     def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
                  tb: TracebackType | None) -> None:
         self.close(abort=exc_type is not None)
+
+
+def _remove_parts(outs: set[Path]) -> None:
+    """The ``.part`` files of figures in ``outs`` (dphil.jsonio.whole_or_none's names)."""
+    from dphil.report.plots import FIGURES
+
+    for out in outs:
+        for name in FIGURES:
+            for part in (*out.glob(f"{name}.part"), *out.glob(f"{name}.*.part")):
+                part.unlink(missing_ok=True)
 
 
 def _stop(ex: ProcessPoolExecutor, kill: bool) -> None:

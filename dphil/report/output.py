@@ -40,6 +40,8 @@ def clear_outputs(out: Path, runs: bool = False) -> None:
     for d in (out, *(out / r for r in RUNS)) if runs else (out,):
         for name in (*RUN_FILES, *FIGURES):
             (d / name).unlink(missing_ok=True)
+            for part in (*d.glob(f"{name}.part"), *d.glob(f"{name}.*.part")):  # a killed
+                part.unlink(missing_ok=True)  # run's, half written (whole_or_none's names)
 
 
 def write_run(res: RunResult, out: Path, plots: bool = True,

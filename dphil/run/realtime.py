@@ -39,7 +39,7 @@ import numpy as np
 
 from dphil.canbus.port import BusPort
 from dphil.run.lockstep import delivers_in_send, pending_counter
-from dphil.run.signals import step_held
+from dphil.run.signals import stops_held
 
 #: spin (busy-wait) the last this-many seconds before each deadline of the pacing loop: a
 #: tenth of a 10-ms step's core.  Measured on a 2-core EPYC VM (bench/bench_hil.py, 60 s): the
@@ -90,12 +90,12 @@ def run_realtime(port: BusPort, n_steps: int, dt_s: float, t0_monotonic: float,
         if port.faults is not None:  # a fault wrapper releases delayed frames that are due
             port.faults.poll()
         port.drain()
-        with step_held():  # a stop signal waits for the step's end (not for a send)
+        with stops_held():  # a stop signal waits for the step's end (not for a send)
             out = port.node.step(k)
         if out:
             port.send(out, time.time())
         lat.append(time.monotonic() - due)
-        with step_held():
+        with stops_held():
             port.node.catch_up()  # what only the next step needs, after the sends
         if on_step is not None:
             on_step(k)

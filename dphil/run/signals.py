@@ -76,7 +76,7 @@ class StopSignals:
 
     #: set by :func:`process_ends_with_command` (the ``dphil`` command, not a library caller)
     process_ends = False
-    #: the installed instance (the innermost), whose stops :func:`step_held` holds
+    #: the installed instance (the innermost), whose stops :func:`stops_held` holds
     active: StopSignals | None = None
 
     def __init__(self) -> None:
@@ -210,7 +210,7 @@ class _NoHold:
 _NO_HOLD = _NoHold()
 
 
-def step_held() -> _Hold | _NoHold:
+def stops_held() -> _Hold | _NoHold:
     """A context for one node's step (and its catch-up): a stop signal inside it stops the
     run at its end, so that a stopped run's trace has a row for every step whose commands
     were recorded (a KeyboardInterrupt inside ``catch_up`` lost the row).  Nothing where no

@@ -119,6 +119,35 @@ def test_sigterm_or_sighup_on_simulate_ends_it_as_ctrl_c(tmp_path, monkeypatch, 
     assert not list(tmp_path.glob(".traces-*"))  # the spool went with the run
 
 
+def test_a_second_ctrl_c_in_the_clean_up_leaves_no_spool(tmp_path, monkeypatch, capsys):
+    """A burst of Ctrl-C: the second lands while the trace spool is removed (it was left,
+    half removed, in 6 of 20 tries: review); every later signal is only counted now."""
+    import os
+    import shutil
+    import signal
+
+    import dphil.cli.progress as progress
+    import dphil.cli.simulate as simulate
+
+    def bar(*args, **kwargs):
+        def update(step, n_steps, frames):
+            if step == 100:
+                os.kill(os.getpid(), signal.SIGINT)
+        return update, lambda: None
+
+    real = shutil.rmtree
+
+    def rmtree(path, *args, **kwargs):
+        os.kill(os.getpid(), signal.SIGINT)  # the second Ctrl-C, as the removal begins
+        real(path, *args, **kwargs)
+
+    monkeypatch.setattr(progress, "progress_bar", bar)
+    monkeypatch.setattr(simulate.shutil, "rmtree", rmtree)
+    assert main(["simulate", "--duration", "5", "--no-plots", "--out", str(tmp_path)]) == 130
+    assert capsys.readouterr().err.strip().splitlines() == ["dphil simulate: interrupted"]
+    assert not list(tmp_path.glob(".traces-*"))
+
+
 def test_ready_timeout_and_json_out_flags():
     from dphil.run.hilresult import HilOptions
 

@@ -80,10 +80,12 @@ def test_a_directory_used_again_holds_only_the_new_run(tmp_path):
     out = tmp_path / "d"
     assert main(["compare", "--duration", "1", "--no-plots", "--out", str(out), "-q"]) == 0
     (out / "fig4a_trajectory.png").write_bytes(b"an earlier run's figure")
+    (out / "fig5_trigger_intervals.png.part").write_bytes(b"a killed run's, half written")
     assert main(["simulate", "--duration", "1", "--seed", "7", "--no-plots", "--out", str(out),
                  "-q"]) == 0
     top = {p.name for p in out.iterdir() if p.is_file()}
-    assert not {"compare.json", "compare.md", "fig4a_trajectory.png"} & top, top
+    assert not {"compare.json", "compare.md", "fig4a_trajectory.png",
+                "fig5_trigger_intervals.png.part"} & top, top
     assert json.loads((out / "summary.json").read_text())["seed"] == 7
     assert main(["compare", "--duration", "1", "--no-plots", "--out", str(out), "-q"]) == 0
     for run in ("self", "periodic", "periodic-matched", "event"):

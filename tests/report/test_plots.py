@@ -72,6 +72,19 @@ def test_figures_of_a_killed_worker_are_drawn_here(paper, tmp_path, caplog):
     assert "figure worker lost" in caplog.text
 
 
+def test_an_aborted_pool_leaves_no_part_of_a_figure(tmp_path):
+    """A stop kills the workers (SIGKILL: their clean-up never runs): the figure one was
+    writing is removed by the pool, and only that (review)."""
+    from dphil.report.figpool import FigurePool
+
+    pool = FigurePool(out=tmp_path)
+    pool.launch()
+    for name in ("fig7_inputs.png.part", "fig5_trigger_intervals.png.1.part", "mine.part"):
+        (tmp_path / name).write_bytes(b"half")
+    pool.close(abort=True)
+    assert sorted(p.name for p in tmp_path.glob("*.part")) == ["mine.part"]
+
+
 def test_figure_workers_run_below_the_loop():
     """The workers are background work: they lower their priority (the loop keeps its core)."""
     import os

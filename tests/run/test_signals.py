@@ -8,7 +8,7 @@ import time
 
 import pytest
 
-from dphil.run.signals import StopSignals, begin_stop, step_held
+from dphil.run.signals import StopSignals, begin_stop, stops_held
 
 
 def _arrive(sig: int = signal.SIGINT) -> None:
@@ -22,24 +22,24 @@ def test_a_stop_inside_a_held_step_comes_at_its_end():
     try:
         assert StopSignals.active is sig
         done = []
-        with pytest.raises(KeyboardInterrupt), step_held():
+        with pytest.raises(KeyboardInterrupt), stops_held():
             _arrive()
             done.append("the rest of the step")  # not cut short
         assert done == ["the rest of the step"] and sig.first == signal.SIGINT
-        with step_held():  # later signals: counted only, as ever
+        with stops_held():  # later signals: counted only, as ever
             _arrive(signal.SIGTERM)
         assert sig.received == 2
     finally:
         sig.restore()
     assert StopSignals.active is None
-    assert step_held().__enter__() is None  # nothing installed: no hold at all
+    assert stops_held().__enter__() is None  # nothing installed: no hold at all
 
 
 def test_a_stop_inside_a_held_step_after_the_stop_began_is_only_counted():
     sig = StopSignals()
     sig.install()
     try:
-        with step_held():
+        with stops_held():
             _arrive()
             sig.stopping()
         assert sig.received == 1  # and no KeyboardInterrupt at the block's end
