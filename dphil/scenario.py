@@ -287,6 +287,8 @@ def _read(path: Path, seen: tuple[Path, ...] = ()) -> dict[str, Any]:
             data = json.loads(text)
         except json.JSONDecodeError as exc:
             raise ConfigError(f"{path}: {exc}") from None
+        except RecursionError:
+            raise ConfigError(f"{path}: nested too deeply for a scenario") from None
         if not isinstance(data, dict):
             raise ConfigError(f"{path}: the top level must be a JSON object (the scenario's "
                               f"tables), got a JSON {_json_kind(data)}")
@@ -295,6 +297,8 @@ def _read(path: Path, seen: tuple[Path, ...] = ()) -> dict[str, Any]:
             data = tomllib.loads(text)
         except tomllib.TOMLDecodeError as exc:
             raise ConfigError(f"{path}: {exc}") from None
+        except RecursionError:
+            raise ConfigError(f"{path}: nested too deeply for a scenario") from None
     parent = data.pop("extends", None)
     if parent is None:
         return data

@@ -124,6 +124,8 @@ class MappedCodec(MappingBuilder):
             data = tomllib.loads(mapping_path.read_text())
         except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
             raise ConfigError(f"{mapping_path}: {exc}") from None
+        except RecursionError:
+            raise ConfigError(f"{mapping_path}: nested too deeply for a mapping") from None
         return cls(db, data, str(mapping_path), **kwargs)
 
     # --- lookup -------------------------------------------------------------------------

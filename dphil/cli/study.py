@@ -179,7 +179,7 @@ def from_file(args: argparse.Namespace) -> tuple[Any, list[Any]]:
     try:
         doc = json.loads(Path(args.source).read_text())
         runs = doc["runs"]
-    except (OSError, ValueError, KeyError, TypeError) as exc:
+    except (OSError, ValueError, KeyError, TypeError, RecursionError) as exc:
         raise ConfigError(f"--from {args.source}: not a readable study.json ({exc})") from None
     given = spec_from_args(args)
     changes = {k: getattr(given, k) for k, flag in (("budgets", args.budgets),

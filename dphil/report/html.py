@@ -65,7 +65,7 @@ def _load_json(path: Path) -> Any:
         return None
     try:
         data = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, ValueError) as exc:
+    except (OSError, UnicodeDecodeError, ValueError, RecursionError) as exc:
         raise ReportInputError(f"{path}: not a JSON file dphil wrote ({exc})") from None
     if not isinstance(data, dict):
         raise ReportInputError(f"{path}: not a JSON object as dphil writes it")

@@ -210,3 +210,38 @@ def test_report_of_a_damaged_summary_is_refused(text, tmp_path_factory, capsys):
     run_dir = tmp_path_factory.mktemp("rep")
     (run_dir / "summary.json").write_text(text, encoding="utf-8")
     _rc(["report", str(run_dir), "-q"], capsys)
+
+
+def _deep(kind: str) -> str:
+    """An input nested 1000 deep (Python's parsers recurse: a RecursionError traceback)."""
+    if kind == "toml-tables":
+        text = "b=1"
+        for _ in range(1000):
+            text = "b={" + text + "}"
+        return text
+    return "a=" + "[" * 1000 + "]" * 1000 if kind == "toml" else "[" * 1000 + "]" * 1000
+
+
+@pytest.mark.parametrize("where,kind", [("scenario.toml", "toml"), ("scenario.toml",
+                                                                     "toml-tables"),
+                                        ("scenario.json", "json"), ("override", "json"),
+                                        ("summary.json", "json"), ("mapping.toml", "toml")])
+def test_inputs_nested_too_deeply_are_one_line(where, kind, tmp_path, capsys):
+    from dphil.cli.main import main
+
+    text = _deep(kind)
+    path = tmp_path / where
+    path.write_text(text)
+    if where == "override":
+        argv = ["simulate", "--set", f"run.dt_s={text}", "--out", str(tmp_path)]
+    elif where == "summary.json":
+        argv = ["report", str(tmp_path)]
+    elif where == "mapping.toml":
+        dbc = Path(__file__).resolve().parents[2] / "examples" / "realbus" / "thrusters.dbc"
+        argv = ["controller", "-i", "virtual", "-c", "deep", "--dbc", str(dbc), "--mapping",
+                str(path)]
+    else:
+        argv = ["simulate", "--scenario", str(path), "--out", str(tmp_path)]
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and ("nested too deeply" in err[0] or "recursion" in err[0]), err
