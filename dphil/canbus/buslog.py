@@ -21,17 +21,44 @@ from dphil.errors import naming
 from dphil.protocol.messages import Message
 from dphil.resources import dbc_path
 
+#: the CAN ID field of an error frame in candump -L (CAN_ERR_FLAG | CAN_ERR_BUSERROR)
+_ERROR_ID = "20000080"
+
 
 def candump_line(stamp: str, channel: str, frame: can.Message) -> str:
     """One ``candump -L`` line as python-can's ``CanutilsLogWriter`` writes it (``stamp`` is
-    the ``(seconds)`` field)."""
-    ident = f"{frame.arbitration_id:08X}" if frame.is_extended_id else \
-        f"{frame.arbitration_id:03X}"
+    the ``(seconds)`` field): error and remote frames, CAN FD, R(eceived) or T(ransmitted)."""
+    if frame.is_error_frame:
+        ident, eol = _ERROR_ID, "\n"
+    else:
+        ident = f"{frame.arbitration_id:08X}" if frame.is_extended_id else \
+            f"{frame.arbitration_id:03X}"
+        eol = " R\n" if frame.is_rx else " T\n"
+    if frame.is_remote_frame:
+        return f"{stamp} {channel} {ident}#R{eol}"
     flags = ""
     if frame.is_fd:  # as CanutilsLogWriter: "##" and the BRS (1) / ESI (2) flags
         bits = (1 if frame.bitrate_switch else 0) | (2 if frame.error_state_indicator else 0)
         flags = f"#{bits:X}"
-    return f"{stamp} {channel} {ident}#{flags}{frame.data.hex().upper()} R\n"
+    return f"{stamp} {channel} {ident}#{flags}{frame.data.hex().upper()}{eol}"
+
+
+class CandumpWriter(can.CanutilsLogWriter):
+    """python-can's candump writer (the same lines, the same time stamps), but every line on
+    its own ``channel``: a frame's channel, a HIL run's private in-process one with a random
+    name, would make two runs of the same scenario write different logs."""
+
+    def __init__(self, file: Any, channel: str = "vcan0", **kwargs: Any) -> None:
+        super().__init__(file, channel=channel, **kwargs)
+        self.channel = f"can{channel}" if channel.isdigit() else channel
+
+    def on_message_received(self, msg: can.Message) -> None:
+        if self.last_timestamp is None:
+            self.last_timestamp = msg.timestamp or 0.0
+        ts = msg.timestamp
+        if ts is None or ts < self.last_timestamp:
+            ts = self.last_timestamp
+        self.file.write(candump_line(f"({ts:f})", self.channel, msg))
 
 
 class _Frame:
@@ -47,10 +74,15 @@ class _Frame:
         self.data = data
 
 
+#: the channel column of a log of a simulated bus (simulate's, and hil's on a private
+#: in-process channel, whose random name would make two runs' logs differ)
+SIM_CHANNEL = "vcan0"
+
+
 class FrameTap:
     """A transport tap (``tap(k, sender, msg)``) writing encoded frames to a candump log."""
 
-    def __init__(self, path: Path, dt_s: float, channel: str = "vcan0") -> None:
+    def __init__(self, path: Path, dt_s: float, channel: str = SIM_CHANNEL) -> None:
         self.dt = dt_s
         self.channel = channel
         self.path = path

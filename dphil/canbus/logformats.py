@@ -14,6 +14,8 @@ from pathlib import Path
 
 import can
 
+from dphil.canbus.buslog import CandumpWriter
+
 
 @dataclass(frozen=True)
 class LogFormat:
@@ -25,7 +27,7 @@ class LogFormat:
 
 
 def _candump(path: Path, channel: str) -> can.Listener:
-    return can.CanutilsLogWriter(path, channel=channel)
+    return CandumpWriter(path, channel=channel)
 
 
 class OnChannel(can.Listener):

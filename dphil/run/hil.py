@@ -24,6 +24,7 @@ from typing import Any
 import can
 
 from dphil.canbus import inproc  # registers interface "inproc" with python-can
+from dphil.canbus.buslog import SIM_CHANNEL
 from dphil.canbus.codec import Codec
 from dphil.canbus.faults import FaultyBus, wrap_bus
 from dphil.canbus.logformats import log_name
@@ -33,6 +34,7 @@ from dphil.errors import SafetyError, UsageError
 from dphil.nodes.controller import ControllerNode
 from dphil.nodes.plant import PlantNode
 from dphil.run.hilresult import (
+    PRIVATE,
     HilOptions,
     HilResult,
     Mode,
@@ -81,7 +83,9 @@ def run_hil(sc: Scenario, opts: HilOptions, out: Path | None = None,
     mon_bus, info = _open(opts, channel, None)
     rx = RxQueue.attach(mon_bus, name="bus monitor", sees_all=True)
     log_path = out / log_name(opts.log_format) if out else None
-    monitor = Monitor(log_path, channel, opts.bitrate, opts.stuffing,
+    # a private channel's random name is not in the log: the same run, the same bus.log
+    logged = channel if opts.channel or opts.interface not in PRIVATE else SIM_CHANNEL
+    monitor = Monitor(log_path, logged, opts.bitrate, opts.stuffing,
                       dt if opts.mode == "lockstep" else None)
     ports: list[BusPort] = []
     t_start = [0.0]

@@ -72,9 +72,13 @@ class HilOptions:
         """The channel to use: given, or a fresh private in-process channel, or vcan0."""
         if self.channel:
             return self.channel
-        if self.interface in ("inproc", "virtual"):
+        if self.interface in PRIVATE:
             return f"dphil-{uuid.uuid4().hex[:8]}"
         return "vcan0"
+
+
+#: interfaces on which a run without --channel gets a fresh private channel of its own
+PRIVATE = ("inproc", "virtual")
 
 
 @dataclass

@@ -172,3 +172,14 @@ def test_hil_puts_the_signal_handlers_back_whichever_way_it_ends():
     assert main(["hil", "-i", "socketcan", "-c", "can0", "--duration", "1", "-q"]) == 2  # refused
     assert (sys.unraisablehook, signal.getsignal(signal.SIGINT),
             signal.getsignal(signal.SIGTERM)) == before
+
+
+@pytest.mark.parametrize("interface", ["inproc", "virtual"])
+def test_the_same_run_writes_the_same_bus_log(tmp_path, interface):
+    """Each run has a private channel of its own (a random name): it is not in the log, so
+    two runs of the same scenario and seed write the same bus.log, byte for byte."""
+    sc = load_scenario("paper", ["run.duration_s=1.0"])
+    for d in ("a", "b"):
+        run_hil(sc, HilOptions(interface=interface), tmp_path / d)
+    a, b = (tmp_path / d / "bus.log" for d in ("a", "b"))
+    assert a.read_bytes() == b.read_bytes() and a.read_text().startswith("(0.000000) vcan0 ")
