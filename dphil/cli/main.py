@@ -56,8 +56,8 @@ def _write_stdout(text: str, file: Any = None) -> None:
     """``text`` to ``file`` (default stdout), flushed: an OSError if it cannot be written
     (:func:`console_main` makes it one line), also when stdout is closed."""
     file = file or sys.stdout
-    if file is None:  # started with stdout closed (`>&-`)
-        raise OSError(errno.EBADF, "it is closed")
+    if file is None:  # started with stdout closed (`>&-`), outside the dphil command
+        raise OSError(errno.EBADF, "it is closed", STDOUT)
     file.write(text)
     file.flush()
 
@@ -129,6 +129,8 @@ def main(argv: list[str] | None = None) -> int:
     except BrokenPipeError:
         raise  # the reader of stdout left: console_main ends quietly
     except OSError as exc:  # a file could not be written (disk full, read-only): one line
+        if exc.filename == STDOUT:  # what it holds would fail again at exit
+            _drop_stdout()
         print(f"dphil {args.command}: {exc}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:  # Ctrl-C (SIGTERM, SIGHUP, SIGQUIT) on any command
@@ -150,13 +152,13 @@ def console_main() -> int:
     from dphil.run.signals import ignore_stop_signals, process_ends_with_command
 
     process_ends_with_command()
+    sys.stdout = _Stdout(sys.stdout)
     try:
         try:
             rc = main()
         except SystemExit as exc:  # argparse: --help, --version, a usage error
             rc = exc.code if isinstance(exc.code, int) else 0 if exc.code is None else 2
-        if sys.stdout is not None:  # None when started with stdout closed (`>&-`)
-            sys.stdout.flush()
+        sys.stdout.flush()
     except BrokenPipeError:  # `dphil ... | head`: the reader left; the files are written
         import os
 
@@ -176,6 +178,47 @@ def console_main() -> int:
 
     gc.freeze()
     return rc
+
+
+#: the name an OSError of standard output gets (its own names no file)
+STDOUT = "<stdout>"
+
+
+class _Stdout:
+    """The ``dphil`` command's stdout: a write that fails names it (``dphil simulate --json >
+    /dev/full``: "No space left on device: '<stdout>'"); closed (``>&-``), writing to it is
+    that error instead of nothing (print() to a None stdout drops the text: a requested
+    ``--json`` was lost with exit 0)."""
+
+    def __init__(self, stream: Any) -> None:
+        self._stream = stream
+
+    def write(self, text: str) -> int:
+        if self._stream is None:
+            if not text:
+                return 0
+            raise OSError(errno.EBADF, "it is closed", STDOUT)
+        try:
+            return int(self._stream.write(text))
+        except OSError as exc:
+            if exc.filename is None:
+                exc.filename = STDOUT
+            raise
+
+    def flush(self) -> None:
+        if self._stream is None:
+            return
+        try:
+            self._stream.flush()
+        except OSError as exc:
+            if exc.filename is None:
+                exc.filename = STDOUT
+            raise
+
+    def __getattr__(self, name: str) -> Any:  # fileno, isatty, encoding, ...
+        if self._stream is None:
+            raise AttributeError(name)
+        return getattr(self._stream, name)
 
 
 def _drop_stdout() -> None:

@@ -262,6 +262,18 @@ def test_what_cannot_be_printed_is_one_line(args, to, why):
     assert res.stderr.strip().splitlines() == [f"dphil: cannot write to standard output: {why}"]
 
 
+@pytest.mark.parametrize("to,why", [_FULL, _CLOSED])
+def test_json_asked_for_and_not_written_is_an_error(tmp_path, to, why):
+    """``--json`` that cannot be written: one line naming standard output, exit 1 (closed,
+    the JSON was dropped with exit 0: review)."""
+    res = subprocess.run(f"{sys.executable} -m dphil simulate --duration 1 --no-plots --json "
+                         f"--out {tmp_path} {to}", shell=True, capture_output=True, text=True)
+    assert res.returncode == 1 and "Traceback" not in res.stderr, res.stderr
+    errno = 28 if "full" in to else 9
+    assert res.stderr.strip().splitlines() == [
+        f"dphil simulate: [Errno {errno}] {why}: '<stdout>'"]
+
+
 def test_help_to_a_reader_that_leaves_is_quiet():
     res = subprocess.run(f"{sys.executable} -m dphil simulate --help | head -1", shell=True,
                          capture_output=True, text=True)
