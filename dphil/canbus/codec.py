@@ -220,6 +220,12 @@ class Codec:
         """The CAN ID that carries ``msg``."""
         return self._spec_for(msg).frame_id
 
+    def command_range(self, channel: str) -> tuple[float, float]:
+        """The values a Command of ``channel`` can carry (its DBC signal's [min, max])."""
+        spec = self._spec_for(Command(channel, 0.0))
+        (f,) = [f for f in spec.fields if f.attr == "value"]
+        return f.minimum, f.maximum
+
     def _spec_for(self, msg: Message) -> _Spec:
         cls = type(msg)
         spec = self._by_key.get((cls, _key_of_msg(msg)))

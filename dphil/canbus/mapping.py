@@ -167,6 +167,11 @@ class MappedCodec(MappingBuilder):
         """The CAN ID that carries ``msg``."""
         return self._lookup(msg)[0].frame_id
 
+    def command_range(self, channel: str) -> tuple[float, float]:
+        """The values a Command of ``channel`` can carry (its mapping's ``range``)."""
+        (f,) = [f for f in self._lookup(Command(channel, 0.0))[1].fields if f.attr == "value"]
+        return f.lo, f.hi
+
     def _lookup(self, msg: Message) -> tuple[_Spec, _Binding]:
         found = self._by_key.get((type(msg), _key_of(msg)))
         if found is not None:

@@ -8,6 +8,7 @@ to a real bus, e.g. dphil's controller against real thruster ECUs.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import sys
 import time
 from pathlib import Path
@@ -157,7 +158,7 @@ def run_role(role: str, args: argparse.Namespace, arm_needed: bool = False) -> i
     """Run ``role`` on the bus given by ``args`` until the scenario's duration is over."""
     from dphil.canbus.port import BusPort
     from dphil.canbus.rxqueue import RxQueue
-    from dphil.nodes.safety import CommandGate, GatedController, reaches_hardware
+    from dphil.nodes.safety import GatedController, reaches_hardware
     from dphil.run.roles import accepted_ids, make_node
 
     def say(text: str) -> None:
@@ -198,16 +199,35 @@ def run_role(role: str, args: argparse.Namespace, arm_needed: bool = False) -> i
         bus = _with_faults(role, args, sc, bus, codec)
     gate = None
     if limits is not None:
-        gate = CommandGate(limits, armed)
+        gate = _gate(limits, armed, hw, codec, say)
         if hw and armed:
-            say(f"pitch limited to +-{limits.max_pitch:g}" + (
-                f", rate {limits.max_pitch_rate_per_s:g}/s"
-                if limits.max_pitch_rate_per_s else ""))
             clock_fn = time.time if args.mode == "realtime" else None  # frame stamps
             node = GatedController(node, gate, sc.run.dt_s, clock_fn)  # type: ignore[assignment]
     port = BusPort(node, bus, codec, accept, outgoing=gate.filter if gate else None, rx=rx)
     commanding = hw and armed and gate is not None  # the controller, transmitting
     return _run_and_stop(role, args, sc, node, port, bus, info, gate, commanding, say)
+
+
+def _gate(limits: Any, armed: bool, hw: bool, codec: FrameCodec, say: Any) -> Any:
+    """The controller's command gate: ``limits``, and each pitch channel's range on the wire
+    (a mapping's ``range`` may be narrower than --max-pitch: clipped to it, said)."""
+    from dphil.errors import EncodeError
+    from dphil.nodes.safety import CommandGate
+    from dphil.protocol.messages import CHANNELS
+
+    bounds = {}
+    for ch in (c for c in CHANNELS if c.startswith("p")):
+        with contextlib.suppress(EncodeError):  # a channel the bus does not carry
+            bounds[ch] = codec.command_range(ch)
+    gate = CommandGate(limits, armed, bounds)
+    if hw and armed:
+        m = limits.max_pitch
+        narrower = [f"{ch} [{max(lo, -m):g}, {min(hi, m):g}]" for ch, (lo, hi) in bounds.items()
+                    if lo > -m or hi < m]
+        say(f"pitch limited to +-{m:g}" + (
+            f", rate {limits.max_pitch_rate_per_s:g}/s" if limits.max_pitch_rate_per_s else "")
+            + (f"; by the wire's range: {', '.join(narrower)}" if narrower else ""))
+    return gate
 
 
 def _drive(role: str, args: argparse.Namespace, sc: Any, port: Any, n: int, dt: float) -> None:

@@ -2,9 +2,12 @@
 
 On a bus that can reach hardware, nothing is transmitted until the user arms the controller;
 every command passes pitch-magnitude and pitch-rate limits (a non-finite value is replaced by
-zero); a rate-limited channel is ramped with intermediate commands, so that the thruster never
-sees a larger step than the limit allows, however long the self-triggered hold; on exit the pitch
-channels are commanded to zero.  The python-can ``virtual`` interface and SocketCAN ``vcan*``
+zero; a mapping's narrower ``range`` clips too); a rate-limited channel is ramped with
+intermediate commands, so that while the controller runs the thruster never sees a larger step
+than the limit allows, however long the self-triggered hold.  On exit the pitch channels are
+commanded to zero at once, not ramped: zero is the safe state, a ramp of seconds could be cut
+short by a kill (SIGKILL, a power loss) with pitch left on, and the thruster's own pitch servo
+limits the rate of the actual pitch (docs/safety.md, H1 and H4).  The python-can ``virtual`` interface and SocketCAN ``vcan*``
 interfaces cannot reach hardware and need no arming (a vcan bridged to a real bus with cangw
 would; don't).
 """
@@ -51,9 +54,13 @@ class CommandGate:
     :meth:`ramp` gives the next intermediate command.
     """
 
-    def __init__(self, limits: SafetyLimits, armed: bool) -> None:
+    def __init__(self, limits: SafetyLimits, armed: bool,
+                 bounds: dict[str, tuple[float, float]] | None = None) -> None:
         self.limits = limits
         self.armed = armed
+        m = limits.max_pitch  # per channel: --max-pitch, within what the wire can carry
+        self.bounds = {ch: (max(-m, lo), min(m, hi)) for ch, (lo, hi) in (bounds or {}).items()}
+        self._default = (-m, m)
         self.last: dict[str, tuple[float, float]] = {}  # channel -> (t, value sent)
         self.target: dict[str, float] = {}  # channel -> value the controller asked for
         self.t0: float | None = None
@@ -68,7 +75,8 @@ class CommandGate:
         if not math.isfinite(value):
             self.non_finite += 1
             value = 0.0
-        v = max(-lim.max_pitch, min(lim.max_pitch, value))
+        lo, hi = self.bounds.get(channel, self._default)
+        v = max(lo, min(hi, value))
         if v != value:
             self.clipped += 1
         self.target[channel] = v

@@ -23,7 +23,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from dphil.canbus import e2e
-from dphil.canbus.codec import DecodeResult, DecodeStatus, EncodeError
+from dphil.canbus.codec import Codec, DecodeResult, DecodeStatus, EncodeError
 from dphil.canbus.mapping import MappedCodec, MappedDecodeResult, NotCarried
 from dphil.config import ConfigError
 from dphil.protocol.messages import (
@@ -98,6 +98,16 @@ def test_example_loads_and_maps_every_kind() -> None:
     assert not c.is_sim_only(0x0CFF1180)
     assert c.is_extended(0x0CFF1180) and not c.is_extended(0x123)
     assert c.arbitration_id_of(Command("beta6", 1.0)) == 0x0CFF1680
+
+
+def test_command_range_of_either_codec(tmp_path) -> None:
+    """The values a pitch command can carry: the DBC's [min, max], or a mapping's range."""
+    assert Codec.from_dbc().command_range("p1") == (-1.0, 1.0)
+    assert MappedCodec.from_files(DBC, MAPPING).command_range("p1") == (-1.0, 1.0)
+    narrow = tmp_path / "narrow.toml"
+    narrow.write_text(MAPPING.read_text().replace(
+        'signal = "PitchSetpoint"', 'signal = "PitchSetpoint"\nrange = [-0.5, 0.5]', 1))
+    assert MappedCodec.from_files(DBC, narrow).command_range("p1") == (-0.5, 0.5)
 
 
 def test_accepted_ids_of_the_roles() -> None:

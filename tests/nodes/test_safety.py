@@ -31,6 +31,16 @@ def test_gate_holds_back_until_armed():
     assert gate.held_back == 1
 
 
+def test_gate_clips_to_the_wire_range_where_it_is_narrower():
+    """A mapping's ``range`` narrower than --max-pitch: the command is clipped to it (it
+    ended the armed run with an EncodeError at the first command beyond it: review)."""
+    gate = CommandGate(SafetyLimits(max_pitch=0.8), armed=True,
+                       bounds={"p1": (-0.5, 0.5), "p2": (-1.0, 0.3)})
+    out = gate.filter(0.0, [Command("p1", -0.9), Command("p2", 0.9), Command("p2", -0.95),
+                            Command("p3", 0.9)])
+    assert [c.value for c in out] == [-0.5, 0.3, -0.8, 0.8] and gate.clipped == 4
+
+
 def test_gate_clips_magnitude_and_replaces_non_finite_by_zero():
     gate = CommandGate(SafetyLimits(max_pitch=0.5), armed=True)
     assert gate.filter(0.0, [Command("p1", 0.9)]) == [Command("p1", 0.5)]
