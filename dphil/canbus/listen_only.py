@@ -1,19 +1,99 @@
 """A python-can bus that cannot transmit: what an unarmed role gets on a bus that reaches
 hardware.  Every frame a node tries to send (commands, heartbeats, SimAck, anything) is held
-back and counted; reception is the inner bus's, unchanged."""
+back and counted; reception is the inner bus's, unchanged.
+
+Held back in software is not enough: a CAN controller in its normal mode takes part in the
+bus by itself, acknowledging every frame it receives and sending error frames when it sees an
+error (at a wrong bitrate, a burst of them that can take the whole bus down).  So the bus is
+also opened with its controller listen-only where the interface has such a mode
+(:data:`SILENT_OPEN`, from python-can's interface documentation), or a SocketCAN link must be
+set listen-only (``ip link set can0 type can ... listen-only on``); where dphil knows no way,
+an unarmed role is refused unless the user accepts an active controller (``--allow-acks``).
+"""
 
 from __future__ import annotations
 
+import json
+import shutil
+import subprocess
+from dataclasses import dataclass, field
 from typing import Any
 
 import can
+
+#: python-can interfaces and the open arguments that make their CAN controller listen-only
+#: (no acknowledge bit, no error frame, nothing sent); a plugin interface may add itself
+SILENT_OPEN: dict[str, dict[str, Any]] = {
+    "pcan": {"state": can.BusState.PASSIVE},
+    "systec": {"state": can.BusState.PASSIVE},
+    "kvaser": {"driver_mode": False},  # canlib's DRIVER_MODE_SILENT
+    "vector": {"listen_only": True},
+    "slcan": {"listen_only": True},
+    "nixnet": {"listen_only": True},
+    "seeedstudio": {"operation_mode": "silent"},
+}
+#: interfaces that are software only, without a CAN controller to silence
+NO_CONTROLLER: set[str] = {"virtual", "inproc", "udp_multicast"}
+
+
+class NotSilent(Exception):
+    """dphil knows no way to open this bus with its controller listen-only."""
+
+
+@dataclass(frozen=True)
+class Silence:
+    """How an unarmed role's bus is opened: the extra open arguments, and what that means."""
+
+    how: str
+    kwargs: dict[str, Any] = field(default_factory=dict)
+
+
+def silence(interface: str, channel: str | None) -> Silence:
+    """How to open ``interface`` so that its CAN controller sends nothing at all; NotSilent
+    (saying what to do) where dphil knows no way."""
+    if interface in NO_CONTROLLER:
+        return Silence("a software bus, no CAN controller")
+    if interface in SILENT_OPEN:
+        kwargs = SILENT_OPEN[interface]
+        args = ", ".join(f"{k}={v}" for k, v in kwargs.items())
+        return Silence(f"its CAN controller opened listen-only ({args})", kwargs)
+    if interface == "socketcan":
+        mode = socketcan_listen_only(channel or "")
+        if mode is True:
+            return Silence(f"{channel} is set listen-only")
+        why = "is not set listen-only" if mode is False else "cannot be checked (no `ip -json`)"
+        raise NotSilent(f"SocketCAN link {channel} {why}: its CAN controller would acknowledge "
+                        f"frames and send error frames; set it with `ip link set {channel} down; "
+                        f"ip link set {channel} type can bitrate B listen-only on; ip link set "
+                        f"{channel} up`")
+    raise NotSilent(f"python-can's {interface} interface has no listen-only mode that dphil "
+                    "knows: its CAN controller would acknowledge frames and send error frames")
+
+
+def socketcan_listen_only(channel: str) -> bool | None:
+    """Whether SocketCAN link ``channel`` is set listen-only (``ip -details -json link``);
+    None if that cannot be told (no ``ip``, no such link, not a CAN link)."""
+    ip = shutil.which("ip")
+    if ip is None or not channel:
+        return None
+    try:
+        out = subprocess.run([ip, "-details", "-json", "link", "show", "dev", channel],
+                             capture_output=True, text=True, timeout=10, check=True).stdout
+        (link,) = json.loads(out)
+        info = link["linkinfo"]
+    except (OSError, subprocess.SubprocessError, ValueError, KeyError, TypeError):
+        return None
+    if info.get("info_kind") != "can":
+        return None
+    return "LISTEN-ONLY" in info.get("info_data", {}).get("ctrlmode", [])
 
 
 class ListenOnlyBus(can.BusABC):
     """Wraps ``inner``: ``send`` never reaches it; ``recv`` and filters are passed through."""
 
-    def __init__(self, inner: can.BusABC, **kwargs: Any) -> None:
+    def __init__(self, inner: can.BusABC, controller: str = "", **kwargs: Any) -> None:
         self.inner = inner
+        self.controller = controller  # how its CAN controller was opened (Silence.how)
         self.held_back = 0
         self.held_back_by_id: dict[int, int] = {}
         super().__init__(channel=getattr(inner, "channel", None) or "", can_filters=None,
@@ -37,6 +117,6 @@ class ListenOnlyBus(can.BusABC):
 
     def report(self) -> dict[str, Any]:
         """What was held back, for the role's report."""
-        return {"listen_only": True, "held_back": self.held_back,
+        return {"listen_only": True, "controller": self.controller, "held_back": self.held_back,
                 "held_back_by_id": {f"0x{k:03X}": v
                                     for k, v in sorted(self.held_back_by_id.items())}}

@@ -65,14 +65,10 @@ class BusInfo:
         return f"{self.interface} channel {self.channel}{rate} ({self.source})"
 
 
-def open_bus(interface: str | None, channel: str | None, bitrate: int | None = None,
-             can_filters: list[dict[str, Any]] | None = None, **kwargs: Any) -> tuple[can.BusABC,
-                                                                                     BusInfo]:
-    """Open a python-can bus and say where its configuration came from.
-
-    python-can falls back to CAN_INTERFACE / CAN_CHANNEL and ~/.canrc when an argument is None;
-    the returned :class:`BusInfo` says which bus that actually was.
-    """
+def resolve_bus(interface: str | None, channel: str | None,
+                bitrate: int | None = None) -> tuple[dict[str, Any], str]:
+    """(interface, channel, bitrate as python-can will take them, where they came from):
+    python-can falls back to CAN_INTERFACE / CAN_CHANNEL and ~/.canrc for what is None."""
     given = {k: v for k, v in (("interface", interface), ("channel", channel)) if v is not None}
     source = "command line" if len(given) == 2 else "command line + python-can configuration"
     cfg: dict[str, Any]
@@ -87,6 +83,18 @@ def open_bus(interface: str | None, channel: str | None, bitrate: int | None = N
     if cfg.get("interface") in (None, "None"):
         raise BusError("no CAN interface given: use -i/--interface (and -c/--channel), or set "
                        "CAN_INTERFACE / ~/.canrc as python-can reads them")
+    return cfg, source
+
+
+def open_bus(interface: str | None, channel: str | None, bitrate: int | None = None,
+             can_filters: list[dict[str, Any]] | None = None, **kwargs: Any) -> tuple[can.BusABC,
+                                                                                     BusInfo]:
+    """Open a python-can bus and say where its configuration came from.
+
+    python-can falls back to CAN_INTERFACE / CAN_CHANNEL and ~/.canrc when an argument is None;
+    the returned :class:`BusInfo` says which bus that actually was.
+    """
+    cfg, source = resolve_bus(interface, channel, bitrate)
     extra = dict(kwargs)
     if cfg["interface"] == "virtual":
         extra.setdefault("preserve_timestamps", True)

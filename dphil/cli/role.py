@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from dphil.canbus.codec import FrameCodec
+from dphil.canbus.listen_only import NotSilent
 from dphil.cli.common import (
     add_fd_args,
     add_scenario_args,
@@ -65,7 +66,12 @@ def add_role_args(p: argparse.ArgumentParser) -> None:
                    help="only errors on stderr (and the NOT ARMED notice, always)")
     p.add_argument("--arm", action="store_true",
                    help="allow transmitting on a bus that can reach hardware (anything but "
-                        "virtual and vcan*); unarmed, no frame of any kind is sent there")
+                        "virtual and vcan*); unarmed, no frame of any kind is sent there, and "
+                        "the CAN controller is opened listen-only (docs/safety.md, H2)")
+    p.add_argument("--allow-acks", action="store_true",
+                   help="unarmed on an interface that dphil cannot open listen-only (or a "
+                        "SocketCAN link not set listen-only): run with the controller active, "
+                        "acknowledging frames and sending error frames (refused without this)")
 
 
 def _usage(role: str, text: str) -> int:
@@ -104,10 +110,26 @@ def _check_flags(args: argparse.Namespace) -> None:
 
 def _open_role_bus(role: str, args: argparse.Namespace, codec: FrameCodec,
                    accept: set[int]) -> Any:
-    """The bus of the role (kernel filters for its IDs where the interface has them)."""
-    from dphil.canbus.port import id_filters, open_bus
+    """The bus of the role (kernel filters for its IDs where the interface has them); unarmed
+    on hardware, with its CAN controller listen-only (dphil.canbus.listen_only)."""
+    from dphil.canbus.listen_only import Silence, silence
+    from dphil.canbus.port import id_filters, open_bus, resolve_bus
+    from dphil.nodes.safety import reaches_hardware
 
     kwargs: dict[str, Any] = fd_kwargs(args)
+    cfg, _ = resolve_bus(args.interface, args.channel, args.bitrate)
+    if not args.arm and reaches_hardware(str(cfg["interface"]), cfg.get("channel")):
+        try:
+            quiet = silence(str(cfg["interface"]), cfg.get("channel"))
+        except NotSilent as exc:
+            if not args.allow_acks:
+                raise NotSilent(f"refused unarmed on {cfg['interface']} channel "
+                                f"{cfg.get('channel')}: {exc}; or accept an active controller "
+                                "with --allow-acks (or --arm to transmit)") from None
+            quiet = Silence("its CAN controller ACTIVE (--allow-acks): it acknowledges frames "
+                            "and may send error frames")
+        kwargs.update(quiet.kwargs)
+        args.silence = quiet.how
     if args.interface == "socketcan":
         kwargs["receive_own_messages"] = False
     filters = (id_filters(accept, filter(codec.is_extended, accept))
@@ -124,9 +146,9 @@ def _arm(role: str, args: argparse.Namespace, bus: Any, info: Any, hw: bool,
     armed = bool(getattr(args, "arm", False)) or not hw
     if hw and not armed:
         print(f"dphil {role}: NOT ARMED on {info.describe()}: listening only, no frame of any "
-              "kind will be sent. Re-run with --arm to transmit on this bus.",
-              file=sys.stderr, flush=True)
-        return ListenOnlyBus(bus), False
+              f"kind will be sent ({getattr(args, 'silence', 'held back')}). Re-run with --arm "
+              "to transmit on this bus.", file=sys.stderr, flush=True)
+        return ListenOnlyBus(bus, controller=getattr(args, "silence", "")), False
     if hw:
         say(f"ARMED on {info.describe()}")
     return bus, armed
@@ -186,6 +208,8 @@ def run_role(role: str, args: argparse.Namespace, arm_needed: bool = False) -> i
     except BusError as exc:  # open_bus names the bus and, where it knows one, the fix
         print(f"dphil {role}: {exc}", file=sys.stderr)
         return EXIT_ERROR
+    except NotSilent as exc:  # unarmed, and its controller would take part in the bus
+        return _usage(role, str(exc))
     # always say which bus was opened: python-can may have taken it from the environment
     print(f"dphil {role}: opened {info.describe()}", file=sys.stderr, flush=True)
     hw = reaches_hardware(info.interface, info.channel)

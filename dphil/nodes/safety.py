@@ -7,9 +7,9 @@ intermediate commands, so that while the controller runs the thruster never sees
 than the limit allows, however long the self-triggered hold.  On exit the pitch channels are
 commanded to zero at once, not ramped: zero is the safe state, a ramp of seconds could be cut
 short by a kill (SIGKILL, a power loss) with pitch left on, and the thruster's own pitch servo
-limits the rate of the actual pitch (docs/safety.md, H1 and H4).  The python-can ``virtual`` interface and SocketCAN ``vcan*``
-interfaces cannot reach hardware and need no arming (a vcan bridged to a real bus with cangw
-would; don't).
+limits the rate of the actual pitch (docs/safety.md, H1 and H4).  The python-can ``virtual``
+interface and SocketCAN ``vcan*`` interfaces cannot reach hardware and need no arming (a vcan
+bridged to a real bus with cangw would; don't).
 """
 
 from __future__ import annotations
