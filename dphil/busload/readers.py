@@ -159,9 +159,29 @@ def read_asc(path: Path, meter: BusLoadMeter) -> int:
             start = feed.pos
     for i in range(first, len(lines)):
         if i + 1 not in seen and _ASC_FRAME_LIKE.match(lines[i]):
+            seen.add(i + 1)
             meter.bad_line(f"{path}:{i + 1}", f"{lines[i].strip()!r}: a frame line python-can's "
                            "ASC reader passed over without a frame (skipped)")
+    _asc_end(path, lines, first, seen, meter)
     return frames
+
+
+_ASC_END = re.compile(r"^\s*End\s+TriggerBlock", re.IGNORECASE)
+
+
+def _asc_end(path: Path, lines: list[str], first: int, seen: set[int],
+             meter: BusLoadMeter) -> None:
+    """An ASC log ends with ``End TriggerBlock``; without it, it was cut short (a recording
+    stopped by a kill, a copy cut off): said, and a last line cut inside is a bad line."""
+    if first >= len(lines) or any(_ASC_END.match(ln) for ln in lines[first:]):
+        return
+    last = max(i for i in range(first, len(lines)) if lines[i].strip()) \
+        if any(ln.strip() for ln in lines[first:]) else None
+    if last is not None and last + 1 not in seen and lines[last].lstrip()[:1].isdigit():
+        meter.bad_line(f"{path}:{last + 1}", f"{lines[last].strip()[:60]!r}: the log ends "
+                       "inside this line (cut short)")
+    meter.incomplete(str(path), "no 'End TriggerBlock': the log was cut short; the frames "
+                                "before the cut are counted")
 
 
 #: file suffix (lower case) -> reader; python-can's suffixes first, dphil's own readers over them

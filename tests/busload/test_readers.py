@@ -207,3 +207,20 @@ def test_asc_frame_line_python_can_skips_is_a_bad_line(tmp_path: Path) -> None:
     meter = analyse_log(path)
     assert meter.frames == 2 and meter.bad_lines == 1
     assert meter.bad_line_examples[0].startswith(f"{path}:7:")
+
+
+@pytest.mark.parametrize("cut", [" 1.4", "   0.950000 1  101", "   0.950000 1  101   Rx   d 8 0"])
+def test_asc_cut_short_is_said_and_its_last_line_counted(tmp_path: Path, cut: str) -> None:
+    """A copy cut off inside its last frame line, without ``End TriggerBlock``: the cut line
+    is a bad line and the log is incomplete (exit 3); it was read as whole, without a word."""
+    path = tmp_path / "cut.asc"
+    lines, first = _asc(path)
+    body = [ln for ln in lines if not ln.startswith("End TriggerBlock")]
+    path.write_text("\n".join(body) + "\n" + cut)
+    meter = analyse_log(path)
+    assert meter.frames == 10 and meter.incomplete_sources == [str(path)]
+    assert meter.bad_lines == 2  # the cut line (short of its DLC, or cut inside) and the end
+    assert meter.bad_line_examples[0].startswith(f"{path}:{len(body) + 1}:")
+    path.write_text("\n".join(body) + "\n")  # cut at a line's end: incomplete only
+    meter = analyse_log(path)
+    assert meter.frames == 10 and meter.bad_lines == 1 and meter.incomplete_sources
