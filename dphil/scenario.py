@@ -248,6 +248,9 @@ def scenario_path(name_or_path: str, relative_to: Path | None = None) -> Path:
     if p.is_dir():
         raise ConfigError(f"scenario {name_or_path!r} is a directory, not a scenario file "
                           "(a .toml file, a .json file written by dphil, or a scenario name)")
+    if p.exists() and not p.is_file():  # a FIFO, a device: reading it could block
+        raise ConfigError(f"scenario {name_or_path!r} is not a regular file (a .toml file, a "
+                          ".json file written by dphil, or a scenario name)")
     if not p.is_file():
         raise ConfigError(f"scenario file {p} does not exist")
     return p

@@ -6,9 +6,11 @@ import argparse
 import math
 import sys
 from dataclasses import replace
+from pathlib import Path
 from typing import Any
 
 from dphil.config import ConfigError, FieldError, show
+from dphil.errors import UsageError
 from dphil.scenario import SEED_LIMIT, RunParams, Scenario, load_scenario
 
 #: For the start-of-run estimate of a long run: measured on the paper scenario (one process).
@@ -115,6 +117,21 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
     if args.seed is not None:
         sc = with_flags(sc, "--seed", args.seed, seed=args.seed)
     return sc
+
+
+def output_dir(path: str | Path, flag: str = "--out", make: bool = True) -> Path:
+    """``--out DIR``, made if missing (``make``); a path that exists and is not a directory is
+    a UsageError naming it (it was "[Errno 17] File exists", exit 1)."""
+    out = Path(path)
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"{flag} {path}: exists and is not a directory (outputs go in a "
+                         "directory)")
+    for parent in out.parents:
+        if parent.exists() and not parent.is_dir():
+            raise UsageError(f"{flag} {path}: {parent} is not a directory")
+    if make:
+        out.mkdir(parents=True, exist_ok=True)
+    return out
 
 
 def check_period(period_s: float | None, trigger: str, sc: Scenario) -> None:

@@ -12,7 +12,13 @@ if TYPE_CHECKING:
     from dphil.run.schema import RunSummary
     from dphil.scenario import Scenario
 
-from dphil.cli.common import add_output_args, add_scenario_args, long_run_note, scenario_or_report
+from dphil.cli.common import (
+    add_output_args,
+    add_scenario_args,
+    long_run_note,
+    output_dir,
+    scenario_or_report,
+)
 from dphil.control.triggers import policy_name
 from dphil.errors import naming
 from dphil.report.paper import RUNS, markdown
@@ -46,7 +52,7 @@ def run(args: argparse.Namespace) -> int:
         return 2
     if not args.quiet:
         long_run_note(sc.run, "compare", runs=len(RUNS))
-    out = Path(args.out)
+    out = output_dir(args.out)
     if out.is_dir():
         clear_outputs(out, runs=True)  # no earlier comparison's runs beside this one's
     summaries: dict[str, RunSummary] = {}

@@ -10,12 +10,13 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from dphil.canbus.faults import fault_argtype
-from dphil.canbus.logformats import LOG_FORMATS
+from dphil.canbus.logformats import LOG_FORMATS, log_name
 from dphil.cli.common import (
     add_output_args,
     add_scenario_args,
     bitrate_arg,
     check_period,
+    output_dir,
     scenario_or_report,
 )
 from dphil.config import ConfigError
@@ -191,7 +192,7 @@ def run(args: argparse.Namespace) -> int:
     except ConfigError as exc:
         print(f"dphil hil: {exc}", file=sys.stderr)
         return 2
-    out = Path(args.out) if args.out else Path("out") / "hil"
+    out = output_dir(args.out if args.out else Path("out") / "hil")
     if out.is_dir():
         clear_outputs(out)  # no earlier run's files beside this one's, even if it is stopped
     quiet = args.quiet or args.json
@@ -213,6 +214,7 @@ def run(args: argparse.Namespace) -> int:
             return 1
         except KeyboardInterrupt:  # --processes, or before the first step: nothing to write
             signals.stopping()
+            (out / log_name(opts.log_format)).unlink(missing_ok=True)  # what it began
             print("dphil hil: interrupted; nodes stopped, nothing written", file=sys.stderr)
             return signals.exit_code()
         finally:

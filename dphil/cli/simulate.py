@@ -16,6 +16,7 @@ from dphil.cli.common import (
     add_scenario_args,
     check_period,
     long_run_note,
+    output_dir,
     scenario_or_report,
 )
 
@@ -87,8 +88,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"dphil simulate: the scenario's faults ({', '.join(sc.faults.specs)}) act on a "
               "bus and are ignored here; run it with `dphil hil`", file=sys.stderr)
 
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    out = output_dir(args.out)
     clear_outputs(out)  # no earlier run's files beside this one's, even if it is stopped
     tap = FrameTap(out / "bus.log", sc.run.dt_s) if not args.no_bus_log else None
     update, close = progress_bar(sc.run.dt_s, enabled=not (args.quiet or args.json))

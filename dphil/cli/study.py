@@ -235,11 +235,13 @@ def check_records(source: str, spec: Any, runs: Any) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Build the spec, run the study (or read its runs with --from), write the outputs."""
+    from dphil.cli.common import output_dir
     from dphil.config import ConfigError
     from dphil.jsonio import write_json
     from dphil.report.study import write_study_html
     from dphil.run.study import analyse, jobs, study_document, write_outputs, write_runs
 
+    output_dir(args.out, make=False)  # one that cannot be a directory: now, not after the runs
     if args.source is not None:
         spec, records = from_file(args)
         doc = study_document(spec, records, analyse(spec, records))

@@ -72,7 +72,7 @@ def run(args: argparse.Namespace) -> int:
     """Build the grid, run it and write the outputs."""
     from tqdm import tqdm
 
-    from dphil.cli.common import check_duration, check_seed, with_flags
+    from dphil.cli.common import check_duration, check_seed, output_dir, with_flags
     from dphil.config import ConfigError
     from dphil.run.sweep import grid, run_sweep, sweep_document, write_outputs
     from dphil.scenario import load_scenario
@@ -92,6 +92,7 @@ def run(args: argparse.Namespace) -> int:
         "hs_m": args.hs,
     }
     points = grid(spec["delta"], spec["epsilon"], spec["d"], spec["seeds"], spec["hs_m"])
+    output_dir(args.out, make=False)  # one that cannot be a directory: now, not after the runs
     # every point's scenario must load (and take --duration) before anything runs
     for p in {(p.hs_m, p.delta, p.epsilon, p.d): p for p in points}.values():
         psc = load_scenario(args.scenario, [*args.overrides, *p.overrides()])

@@ -214,7 +214,7 @@ def test_asc_cut_short_is_said_and_its_last_line_counted(tmp_path: Path, cut: st
     """A copy cut off inside its last frame line, without ``End TriggerBlock``: the cut line
     is a bad line and the log is incomplete (exit 3); it was read as whole, without a word."""
     path = tmp_path / "cut.asc"
-    lines, first = _asc(path)
+    lines, _ = _asc(path)
     body = [ln for ln in lines if not ln.startswith("End TriggerBlock")]
     path.write_text("\n".join(body) + "\n" + cut)
     meter = analyse_log(path)

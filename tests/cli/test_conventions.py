@@ -301,3 +301,18 @@ def test_a_file_that_cannot_be_written_is_one_line(tmp_path, monkeypatch, capsys
     assert len(err) == 1 and "No space left" in err[0] and "transmissions.csv" in err[0], err
     assert not (out / "summary.json").exists()
     assert not list(out.glob("transmissions.csv*"))  # no cut file (nor its .part) left
+
+
+@pytest.mark.parametrize("command", ["simulate", "compare", "hil", "sweep", "study"])
+def test_an_out_that_is_a_file_is_a_usage_error_before_any_run(command, tmp_path, capsys):
+    (tmp_path / "afile").write_text("mine")
+    assert main([command, "--out", str(tmp_path / "afile"), "-q"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [f"dphil {command}: --out {tmp_path / 'afile'}: exists and is not a directory "
+                   "(outputs go in a directory)"]
+    assert (tmp_path / "afile").read_text() == "mine"
+
+
+def test_a_scenario_that_is_no_regular_file_is_refused(capsys):
+    assert main(["simulate", "--scenario", "/dev/null", "--out", "unused"]) == 2
+    assert "is not a regular file" in capsys.readouterr().err
