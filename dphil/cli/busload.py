@@ -87,6 +87,10 @@ def register(subparsers: Any) -> None:
                    help="live: stop after S seconds (default: at Ctrl-C)")
     p.add_argument("--fd", action="store_true",
                    help="live: open the interface in CAN FD mode (python-can's fd=True)")
+    p.add_argument("--listen-only", action="store_true",
+                   help="live: open the CAN controller listen-only, taking no part in the bus "
+                        "(no acknowledge, no error frame; CANoe's silent mode), as an unarmed "
+                        "role does; refused where dphil knows no way (docs/safety.md, H2)")
     p.add_argument("--log", dest="record", type=Path, default=None, metavar="FILE",
                    help="live: also record every frame to FILE (format from the suffix, as "
                         "python-can's logger: .log, .asc, .blf, ...)")

@@ -13,7 +13,8 @@ import can
 from dphil.busload.live import measure_live
 from dphil.busload.meter import DEFAULT_WINDOWS, HISTOGRAM_SAMPLES, BusLoadMeter, Names
 from dphil.busload.report import format_table, write_html
-from dphil.canbus.port import BusInfo, open_bus
+from dphil.canbus.listen_only import NotSilent, Silence, silence
+from dphil.canbus.port import BusInfo, open_bus, resolve_bus
 from dphil.canbus.rxqueue import RxQueue
 from dphil.cli.busload_output import warn_late, write_json_report
 from dphil.errors import BusError
@@ -31,7 +32,13 @@ def run_live(args: argparse.Namespace) -> int:
         bitrate = None if args.interface in ("virtual", "socketcan") else int(args.bitrate)
         data = {"data_bitrate": int(args.data_bitrate)} if args.data_bitrate and bitrate else {}
         fd: dict[str, Any] = {"fd": True, **data} if args.fd else {}
-        bus, info = open_bus(args.interface, args.channel, bitrate, **fd)
+        silent = _silence(args, bitrate) if args.listen_only else None
+        args.controller = f"; {silent.how}" if silent else ""
+        bus, info = open_bus(args.interface, args.channel, bitrate, **fd,
+                             **(silent.kwargs if silent else {}))
+    except NotSilent as exc:
+        print(f"dphil busload: error: --listen-only: {exc}", file=sys.stderr)
+        return 2
     except BusError as exc:
         print(f"dphil busload: error: {exc}", file=sys.stderr)
         return 1
@@ -50,6 +57,12 @@ def run_live(args: argparse.Namespace) -> int:
     return _measure(args, bus, info, meter)
 
 
+def _silence(args: argparse.Namespace, bitrate: int | None) -> Silence:
+    """How to open the bus with its controller listen-only (NotSilent: no known way)."""
+    cfg, _ = resolve_bus(args.interface, args.channel, bitrate)
+    return silence(str(cfg["interface"]), cfg.get("channel"))
+
+
 def _measure(args: argparse.Namespace, bus: can.BusABC, info: BusInfo,
              meter: BusLoadMeter) -> int:
     """Measure, then report and write; the bus is shut down whatever happens."""
@@ -57,6 +70,7 @@ def _measure(args: argparse.Namespace, bus: can.BusABC, info: BusInfo,
     rx = RxQueue.attach(bus, name="bus-load", sees_all=True)
     live = sys.stdout.isatty() and not (args.quiet or args.json == "-")
     print(f"dphil busload: measuring {info.describe()} (listening only"
+          f"{getattr(args, 'controller', '')}"
           f"{f', {args.duration:g} s' if args.duration else ', Ctrl-C to stop'})",
           file=sys.stderr)
 

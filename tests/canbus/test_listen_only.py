@@ -95,3 +95,19 @@ def test_an_unarmed_role_opens_the_controller_listen_only(monkeypatch, capsys):
     assert "opened listen-only (silent_marker=1)" in capsys.readouterr().err
     rc, opened = _role(["--arm"], monkeypatch)  # armed: opened as asked
     assert rc == 0 and "silent_marker" not in opened[0]
+
+
+def test_live_bus_load_listen_only(monkeypatch, capsys):
+    """``dphil busload -i -c --listen-only``: the controller opened listen-only (CANoe's
+    silent mode), or refused where dphil knows no way."""
+    from dphil.cli.main import main
+
+    monkeypatch.setattr(lo, "NO_CONTROLLER", set())
+    assert main(["busload", "-i", "virtual", "-c", "lo-live", "--duration", "0.05", "-q",
+                 "--listen-only"]) == 2
+    assert "--listen-only: python-can's virtual interface has no listen-only mode" in \
+        capsys.readouterr().err
+    monkeypatch.setitem(lo.SILENT_OPEN, "virtual", {"silent_marker": 1})
+    assert main(["busload", "-i", "virtual", "-c", "lo-live", "--duration", "0.05", "-q",
+                 "--listen-only"]) == 0
+    assert "opened listen-only (silent_marker=1)" in capsys.readouterr().err
