@@ -182,7 +182,7 @@ def run(args: argparse.Namespace) -> int:
     from dphil.errors import DphilError, SafetyError, UsageError
     from dphil.report.output import clear_outputs
     from dphil.run.hil import run_hil
-    from dphil.run.signals import StopSignals, begin_stop
+    from dphil.run.signals import StopSignals
 
     sc = scenario_or_report(args, "hil")
     if sc is None:
@@ -217,9 +217,10 @@ def run(args: argparse.Namespace) -> int:
             (out / log_name(opts.log_format)).unlink(missing_ok=True)  # what it began
             print("dphil hil: interrupted; nodes stopped, nothing written", file=sys.stderr)
             return signals.exit_code()
-        finally:
+        finally:  # the run is over: writing the outputs is not cut short by a later signal
+            signals.stop_begun = True  # (a statement, not a call: StopSignals.stop_begun)
+            signals.stopping()
             close()
-        begin_stop(signals)  # writing the outputs is not cut short by a later signal
         summary = _write(res, out, args)
         if args.json:
             print(dumps(summary))

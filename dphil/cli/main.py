@@ -111,7 +111,7 @@ def main(argv: list[str] | None = None) -> int:
     if not getattr(args, "func", None):
         parser.print_help()
         return 2
-    from dphil.run.signals import StopSignals, begin_stop
+    from dphil.run.signals import StopSignals
 
     # SIGINT, SIGTERM, SIGHUP, SIGQUIT: the first stops the command (its clean-up runs, as
     # for Ctrl-C), every later one is only counted, so that the clean-up is not cut short
@@ -134,7 +134,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"dphil {args.command}: {exc}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:  # Ctrl-C (SIGTERM, SIGHUP, SIGQUIT) on any command
-        begin_stop(signals)  # (later signals only counted: this line is written)
+        signals.stop_begun = True  # (a statement: later signals only counted, this line
+        signals.stopping()  # is written)
         code = signals.exit_code()
         how = {143: "terminated (SIGTERM)", 129: "hung up (SIGHUP)", 131: "quit (SIGQUIT)"}
         with contextlib.suppress(OSError):  # after a SIGHUP the terminal may be gone

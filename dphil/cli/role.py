@@ -275,7 +275,7 @@ def _run_and_stop(role: str, args: argparse.Namespace, sc: Any, node: Any, port:
     """Run, then stop: whatever happened (an error, any number of signals) an armed
     controller on a hardware bus commands zero pitch three times before the bus is shut."""
     from dphil.run.lockstep import LockstepTimeout
-    from dphil.run.signals import StopSignals, begin_stop
+    from dphil.run.signals import StopSignals
 
     n, dt = sc.run.n_steps, sc.run.dt_s
     node.start(n)
@@ -298,8 +298,10 @@ def _run_and_stop(role: str, args: argparse.Namespace, sc: Any, node: Any, port:
         print(f"dphil {role}: {type(exc).__name__}: {exc}", file=sys.stderr)
         rc = EXIT_ERROR
     finally:
-        if begin_stop(signals):  # first: no later signal can cut the stop sequence short
-            rc = signals.exit_code()  # (one landed just now)
+        # first, and as a statement (a call checks for pending signals on entry, and a stop
+        # signal would raise there): from here no signal can cut the stop sequence short
+        signals.stop_begun = True
+        signals.stopping()
         if commanding and started and gate is not None:
             _zero_pitch(port, gate, args, n * dt, say)
         port.release_held()

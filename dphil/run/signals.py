@@ -56,22 +56,9 @@ def ignore_stop_signals() -> None:
         signal.signal(sig, signal.SIG_IGN)
 
 
-def begin_stop(signals: StopSignals) -> bool:
-    """``signals.stopping()``, also when a signal lands as it is called (its KeyboardInterrupt
-    is raised on entry to the call, before the stop has begun: the stop sequence after it
-    would be skipped); True if one did."""
-    landed = False
-    while True:
-        try:
-            signals.stopping()
-            return landed
-        except KeyboardInterrupt:
-            landed = True
-
-
 class StopSignals:
     """Install with :meth:`install`; call :meth:`stopping` first thing when the stop sequence
-    begins (after that no signal raises: :func:`begin_stop`); :meth:`restore` puts the old
+    begins (after that no signal raises: set :attr:`stop_begun` first); :meth:`restore` puts the old
     handlers back."""
 
     #: set by :func:`process_ends_with_command` (the ``dphil`` command, not a library caller)
@@ -87,7 +74,11 @@ class StopSignals:
         self.received = 0
         self.first: int | None = None  # the signal that stopped the run
         self._raised = False  # the KeyboardInterrupt of the first signal is on its way
-        self._stopping = False  # the stop sequence has begun
+        #: the stop sequence has begun: from then on a signal is only counted.  Set it as a
+        #: plain statement first thing in a ``finally`` (``signals.stop_begun = True``): a call
+        #: (even to :meth:`stopping`) checks for pending signals on entry, and a stop signal
+        #: would raise there, before the stop has begun
+        self.stop_begun = False
         self._old: dict[int, Any] = {}
         self._old_hook: Any = None
         self._installed = False
@@ -109,7 +100,7 @@ class StopSignals:
 
     def _on_signal(self, signum: int, frame: FrameType | None) -> None:
         self.received += 1
-        if not (self._stopping or self._raised):
+        if not (self.stop_begun or self._raised):
             self.first = signum
             self._raised = True
             if self._held:  # a node's step is not cut in two: the stop comes at its end
@@ -117,17 +108,18 @@ class StopSignals:
                 return
             raise KeyboardInterrupt
 
-    def _release(self) -> None:
-        """The end of a held block: the stop that came inside it, now."""
+    def _release(self, failing: bool) -> None:
+        """The end of a held block: the stop that came inside it, now (unless the block is
+        failing: its error stops the run, and is not replaced by the interrupt)."""
         self._held -= 1
         if self._pending and not self._held:
             self._pending = False
-            if not self._stopping:
+            if not (self.stop_begun or failing):
                 raise KeyboardInterrupt
 
     def _on_unraisable(self, unraisable: Any) -> None:
         """Our KeyboardInterrupt, swallowed: the signal once more (counted once)."""
-        if (unraisable.exc_type is KeyboardInterrupt and self._raised and not self._stopping
+        if (unraisable.exc_type is KeyboardInterrupt and self._raised and not self.stop_begun
                 and self.first is not None):
             self.received -= 1
             # sent a little later from another thread (sent from here, the handler would run,
@@ -143,7 +135,7 @@ class StopSignals:
     def _redeliver(self) -> None:
         """The timer's thread: the stop signal again, unless the stop has begun meanwhile or
         the handlers are gone."""
-        if self._installed and not self._stopping and self.first is not None:
+        if self._installed and not self.stop_begun and self.first is not None:
             self._raised = False
             os.kill(os.getpid(), self.first)
 
@@ -154,7 +146,7 @@ class StopSignals:
 
     def stopping(self) -> None:
         """From now on signals are only counted."""
-        self._stopping = True
+        self.stop_begun = True
         self._cancel()
 
     def exit_code(self) -> int:
@@ -193,8 +185,8 @@ class _Hold:
     def __enter__(self) -> None:
         self._signals._held += 1
 
-    def __exit__(self, *exc: object) -> None:
-        self._signals._release()
+    def __exit__(self, exc_type: object, *exc: object) -> None:
+        self._signals._release(exc_type is not None)
 
 
 class _NoHold:
@@ -216,4 +208,6 @@ def stops_held() -> _Hold | _NoHold:
     were recorded (a KeyboardInterrupt inside ``catch_up`` lost the row).  Nothing where no
     :class:`StopSignals` is installed (``dphil simulate``: Ctrl-C stops it anywhere)."""
     active = StopSignals.active
-    return _NO_HOLD if active is None else active.hold
+    if active is None or threading.current_thread() is not threading.main_thread():
+        return _NO_HOLD  # (signal handlers run in the main thread only)
+    return active.hold

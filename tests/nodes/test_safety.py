@@ -134,20 +134,20 @@ def test_armed_limits_and_zero_on_exit(monkeypatch, capsys):
 
 
 def test_a_signal_as_the_stop_begins_still_zeroes_pitch(monkeypatch, capsys):
-    """A Ctrl-C handled on entry to ``stopping()`` (the run over, the stop not yet begun):
-    its KeyboardInterrupt skipped the zero-pitch sequence (review); now it is the stop."""
+    """A Ctrl-C handled as the stop begins (the run over, in the first call of the stop):
+    its KeyboardInterrupt skipped the zero-pitch sequence (review); now the stop has begun
+    before any call, and the signal is only counted."""
     from dphil.run.signals import StopSignals
 
     real = StopSignals.stopping
 
     def stopping(self):
-        if not self._raised:  # only as the run ends by itself
-            signal.raise_signal(signal.SIGINT)  # the handler runs here, before the stop
+        signal.raise_signal(signal.SIGINT)  # the handler runs here, on the first call
         real(self)
 
     monkeypatch.setattr(StopSignals, "stopping", stopping)
     rc, cmds = run_controller(["--arm", "--no-alive-check"], monkeypatch, "t-race", "0.5")
-    assert rc == 130 and "interrupted" in capsys.readouterr().err
+    assert rc == 0 and "Traceback" not in capsys.readouterr().err
     pitch = [c for c in cmds if c.channel.startswith("p")]
     assert any(c.value != 0.0 for c in pitch)  # it was commanding
     assert [c.value for c in pitch[-18:]] == [0.0] * 18  # zero pitch, three times

@@ -8,7 +8,7 @@ import time
 
 import pytest
 
-from dphil.run.signals import StopSignals, begin_stop, stops_held
+from dphil.run.signals import StopSignals, stops_held
 
 
 def _arrive(sig: int = signal.SIGINT) -> None:
@@ -47,26 +47,32 @@ def test_a_stop_inside_a_held_step_after_the_stop_began_is_only_counted():
         sig.restore()
 
 
-def test_begin_stop_when_a_signal_lands_on_the_call(monkeypatch):
+def test_once_the_stop_has_begun_a_signal_is_only_counted():
+    """``stop_begun`` is set as a plain statement (a call checks for signals on entry: a
+    stop signal raised on the call to a function that begins the stop; review)."""
     sig = StopSignals()
     sig.install()
-    real, calls = StopSignals.stopping, []
-
-    def stopping(self):
-        calls.append(1)
-        if len(calls) == 1:
-            _arrive()  # raised on entry, before the stop has begun
-        real(self)
-
-    monkeypatch.setattr(StopSignals, "stopping", stopping)
     try:
-        assert begin_stop(sig) is True and sig._stopping
-        assert len(calls) == 2
-        _arrive()  # the stop has begun: only counted
-        assert sig.received == 2
+        sig.stop_begun = True
+        _arrive()  # no KeyboardInterrupt
+        sig.stopping()
+        _arrive(signal.SIGTERM)
+        assert sig.received == 2 and sig.first is None
     finally:
         sig.restore()
-    assert begin_stop(StopSignals()) is False
+
+
+def test_a_held_block_that_fails_keeps_its_error():
+    """A stop inside a held block whose own code fails: the error, not the interrupt."""
+    sig = StopSignals()
+    sig.install()
+    try:
+        with pytest.raises(ZeroDivisionError), stops_held():
+            _arrive()
+            1 / 0  # noqa: B018
+        assert sig.first == signal.SIGINT and sig.received == 1
+    finally:
+        sig.restore()
 
 
 def test_the_dphil_command_ignores_stop_signals_once_its_stop_is_over(monkeypatch):
