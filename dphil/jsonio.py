@@ -10,7 +10,9 @@ import errno
 import json
 import math
 import os
+import shutil
 import stat
+import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -41,8 +43,11 @@ def whole_or_none(path: Path) -> Iterator[Path]:
     names ``path``.  A symlink keeps pointing where it did (the file it points to is
     replaced), and a path that is not a regular file (``/dev/null``, a FIFO, ``/dev/stdout``)
     is written through as it is, never replaced."""
+    if str(path).startswith(("/dev/", "/proc/")):  # /dev/stdout, /dev/null, /dev/fd/3
+        yield from _appended(Path(path))
+        return
     target = _regular_target(Path(path))
-    if target is None:
+    if target is None:  # a FIFO, a device: written through
         with naming(path):
             yield Path(path)
         return
@@ -53,6 +58,18 @@ def whole_or_none(path: Path) -> Iterator[Path]:
             os.replace(part, target)
     finally:
         part.unlink(missing_ok=True)
+
+
+def _appended(path: Path) -> Iterator[Path]:
+    """A path under /dev or /proc: written to a temporary part, then appended to it whole.
+    ``/dev/stdout`` redirected to a file is that file, opened by the shell for this process
+    (maybe to append, ``>>``): renamed over, or opened again with truncation, it would lose
+    what it held and what the process wrote to it before."""
+    with tempfile.TemporaryDirectory(prefix="dphil-") as tmp, naming(path):
+        part = Path(tmp) / "part"
+        yield part
+        with open(part, "rb") as src, open(path, "ab") as dst:
+            shutil.copyfileobj(src, dst)
 
 
 def _regular_target(path: Path) -> Path | None:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+from pathlib import Path
 
 import pytest
 
@@ -61,3 +62,20 @@ def test_a_part_file_the_user_has_is_left_alone(tmp_path):
     write_json(tmp_path / "summary.json", {"run": 1})
     assert (tmp_path / "summary.json.part").read_text() == "mine"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["summary.json", "summary.json.part"]
+
+
+def test_dev_stdout_redirected_to_a_file_is_appended_to_not_replaced(tmp_path):
+    """``--report-out /dev/stdout >> role.log``: what the log held, and what the process wrote
+    to it before, is kept (renamed over, the log was lost; reopened, it was truncated)."""
+    import os
+
+    log = tmp_path / "role.log"
+    log.write_text("earlier log\n")
+    fd = os.open(log, os.O_WRONLY | os.O_APPEND)
+    try:
+        os.write(fd, b"READY\n")
+        write_json(Path(f"/dev/fd/{fd}"), {"run": 1})
+    finally:
+        os.close(fd)
+    assert log.read_text() == 'earlier log\nREADY\n{\n  "run": 1\n}\n'
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["role.log"]

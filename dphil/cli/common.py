@@ -123,6 +123,8 @@ def output_dir(path: str | Path, flag: str = "--out", make: bool = True) -> Path
     """``--out DIR``, made if missing (``make``); a path that exists and is not a directory is
     a UsageError naming it (it was "[Errno 17] File exists", exit 1)."""
     out = Path(path)
+    if out.is_symlink() and not out.exists():
+        raise UsageError(f"{flag} {path}: a symlink to {out.readlink()}, which does not exist")
     if out.exists() and not out.is_dir():
         raise UsageError(f"{flag} {path}: exists and is not a directory (outputs go in a "
                          "directory)")

@@ -316,3 +316,9 @@ def test_an_out_that_is_a_file_is_a_usage_error_before_any_run(command, tmp_path
 def test_a_scenario_that_is_no_regular_file_is_refused(capsys):
     assert main(["simulate", "--scenario", "/dev/null", "--out", "unused"]) == 2
     assert "is not a regular file" in capsys.readouterr().err
+
+
+def test_an_out_that_is_a_dangling_symlink_is_a_usage_error(tmp_path, capsys):
+    (tmp_path / "dangling").symlink_to(tmp_path / "nowhere" / "x")
+    assert main(["sweep", "--out", str(tmp_path / "dangling"), "-q"]) == 2  # before any run
+    assert "which does not exist" in capsys.readouterr().err
