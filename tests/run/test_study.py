@@ -236,3 +236,28 @@ def test_study_on_a_dask_local_cluster_equals_the_local_pool(tmp_path):
     assert main(["study", "--from", str(local / "study.json"), "--quiet", "--out",
                  str(again)]) == 0
     assert (again / "study.json").read_text() == (local / "study.json").read_text()
+
+
+def _sleep(seconds: float) -> float:
+    import time
+
+    time.sleep(seconds)
+    return seconds
+
+
+def test_a_stopped_local_pool_kills_its_workers_at_once():
+    """Ctrl-C during run_jobs: the workers (which ignore it: the parent acts) are killed; the
+    running and queued jobs are not waited for (review: minutes to hours, every further Ctrl-C
+    only counted)."""
+    import os
+    import signal
+    import threading
+    import time
+
+    from dphil.run.study_runs import run_jobs
+
+    threading.Timer(1.0, os.kill, (os.getpid(), signal.SIGINT)).start()
+    t0 = time.monotonic()
+    with pytest.raises(KeyboardInterrupt):
+        run_jobs(_sleep, [(60.0,)] * 5, workers=2)
+    assert time.monotonic() - t0 < 20.0
