@@ -19,6 +19,7 @@ from dphil.canbus.rxqueue import RxQueue
 from dphil.cli.busload_output import warn_late, write_json_report
 from dphil.errors import BusError
 from dphil.resources import dbc_path
+from dphil.run.signals import StopSignals
 
 
 def run_live(args: argparse.Namespace) -> int:
@@ -88,6 +89,9 @@ def _measure(args: argparse.Namespace, bus: can.BusABC, info: BusInfo,
     try:
         measured = measure_live(bus, meter, args.duration, args.record, refresh)
     except KeyboardInterrupt:  # Ctrl-C: what was measured is reported and written, exit 130
+        # (the stop begun: later signals only counted while the report is written)
+        if StopSignals.active is not None:
+            StopSignals.active.stop_begun = True
         measured, interrupted = time.monotonic() - t0, True
     finally:
         if rx is not None:
@@ -110,4 +114,11 @@ def _measure(args: argparse.Namespace, bus: can.BusABC, info: BusInfo,
     except (OSError, ValueError) as exc:
         print(f"dphil busload: error: cannot write report: {exc}", file=sys.stderr)
         return 2
-    return 130 if interrupted else 0
+    return _stopped_code() if interrupted else 0
+
+
+def _stopped_code() -> int:
+    """128 + the signal that stopped the measurement (130 for Ctrl-C, 143 SIGTERM, 129
+    SIGHUP), as every command exits."""
+    active = StopSignals.active
+    return active.exit_code() if active is not None else 130

@@ -52,3 +52,17 @@ def test_live_equals_the_log_of_the_same_frames(suffix, tmp_path, capsys):
 def test_live_needs_a_log_or_a_bus(capsys):
     assert main(["busload"]) == 2
     assert "-i/--interface" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("sig,rc", [("SIGTERM", 143), ("SIGHUP", 129)])
+def test_live_stopped_by_a_signal_exits_as_every_command(sig, rc, tmp_path, capsys):
+    """A live measurement stopped by SIGTERM or SIGHUP: reported and written, and the exit
+    status says which signal (it was 130 for any; review)."""
+    import os
+    import signal
+
+    threading.Timer(0.5, os.kill, (os.getpid(), getattr(signal, sig))).start()
+    out = tmp_path / "live.json"
+    assert main(["busload", "-i", "virtual", "-c", f"live-{sig}", "--duration", "30", "-q",
+                 "--json", str(out)]) == rc
+    assert json.loads(out.read_text())["total"]["frames"] == 0
