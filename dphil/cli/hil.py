@@ -181,7 +181,7 @@ def run(args: argparse.Namespace) -> int:
     from dphil.cli.progress import progress_bar
     from dphil.errors import DphilError, SafetyError, UsageError
     from dphil.report.output import clear_outputs
-    from dphil.run.hil import run_hil
+    from dphil.run.hil import check_options, run_hil
     from dphil.run.signals import StopSignals
 
     sc = scenario_or_report(args, "hil")
@@ -189,7 +189,8 @@ def run(args: argparse.Namespace) -> int:
         return 2
     try:
         sc, opts = _options(args, sc)
-    except ConfigError as exc:
+        check_options(sc, opts)  # refused before an earlier run's outputs are removed
+    except (ConfigError, SafetyError, UsageError) as exc:
         print(f"dphil hil: {exc}", file=sys.stderr)
         return 2
     out = output_dir(args.out if args.out else Path("out") / "hil")

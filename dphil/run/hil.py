@@ -13,8 +13,8 @@ pacing loop steps them all (dphil.run.realtime.run_paced).
 
 from __future__ import annotations
 
-__all__ = ["HilOptions", "HilResult", "Mode", "fault_summary", "frames_from_log", "reconcile",
-           "run_hil"]
+__all__ = ["HilOptions", "HilResult", "Mode", "check_options", "fault_summary", "frames_from_log",
+           "reconcile", "run_hil"]
 
 import time
 from dataclasses import replace
@@ -69,9 +69,7 @@ def run_hil(sc: Scenario, opts: HilOptions, out: Path | None = None,
     file) when ``out`` is given.  Ctrl-C
     (KeyboardInterrupt) during the run ends it early: the result covers the steps done (and
     KeyboardInterrupt is raised again if no step was done)."""
-    _refuse(opts)
-    if opts.spin_s is not None:
-        check_spin(opts.spin_s, sc.run.dt_s, "HilOptions.spin_s")
+    check_options(sc, opts)
     if opts.processes:
         from dphil.run.processes import run_processes
 
@@ -130,10 +128,13 @@ def check_spin(spin_s: float, dt_s: float, name: str) -> None:
                          "the kernel")
 
 
-def _refuse(opts: HilOptions) -> None:
-    """Every node of dphil hil is simulated: never on a bus that reaches hardware."""
+def check_options(sc: Scenario, opts: HilOptions) -> None:
+    """What run_hil refuses before anything is opened or written (SafetyError, UsageError):
+    every node of dphil hil is simulated, so never on a bus that reaches hardware."""
     from dphil.nodes.safety import reaches_hardware
 
+    if opts.spin_s is not None:
+        check_spin(opts.spin_s, sc.run.dt_s, "HilOptions.spin_s")
     if reaches_hardware(opts.interface, opts.resolved_channel()):
         raise SafetyError(
             f"dphil hil simulates every node and would transmit commands, feedback and position "

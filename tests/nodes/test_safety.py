@@ -70,9 +70,11 @@ def test_rate_limit_starts_from_zero_and_ramps_to_the_target():
 def test_hil_refuses_a_bus_that_reaches_thrusters(tmp_path, capsys):
     from dphil.cli.main import main
 
+    (tmp_path / "summary.json").write_text('{"an earlier run": true}')
     assert main(["hil", "--interface", "socketcan", "--channel", "can0", "--out",
                  str(tmp_path)]) == 2
     assert "can reach real thrusters" in capsys.readouterr().err
+    assert (tmp_path / "summary.json").exists()  # refused before the earlier outputs go
 
 
 def run_controller(argv, monkeypatch, channel, duration="0.3"):
