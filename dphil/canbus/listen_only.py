@@ -17,6 +17,7 @@ import json
 import shutil
 import subprocess
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import can
@@ -58,10 +59,15 @@ def silence(interface: str, channel: str | None) -> Silence:
         args = ", ".join(f"{k}={v}" for k, v in kwargs.items())
         return Silence(f"its CAN controller opened listen-only ({args})", kwargs)
     if interface == "socketcan":
-        mode = socketcan_listen_only(channel or "")
-        if mode is True:
+        mode = socketcan_mode(channel or "")
+        if mode == "listen-only":
             return Silence(f"{channel} is set listen-only")
-        why = "is not set listen-only" if mode is False else "cannot be checked (no `ip -json`)"
+        if mode == "virtual":
+            return Silence(f"{channel} is a virtual CAN link, no CAN controller")
+        if mode == "missing":  # no such link, or not a CAN one: opening it fails, naming it
+            return Silence(f"{channel}: no CAN link of that name")
+        why = ("is not set listen-only" if mode == "active" else
+               "cannot be checked (iproute2's `ip -details -json link` gave no answer)")
         raise NotSilent(f"SocketCAN link {channel} {why}: its CAN controller would acknowledge "
                         f"frames and send error frames; set it with `ip link set {channel} down; "
                         f"ip link set {channel} type can bitrate B listen-only on; ip link set "
@@ -70,22 +76,33 @@ def silence(interface: str, channel: str | None) -> Silence:
                     "knows: its CAN controller would acknowledge frames and send error frames")
 
 
-def socketcan_listen_only(channel: str) -> bool | None:
-    """Whether SocketCAN link ``channel`` is set listen-only (``ip -details -json link``);
-    None if that cannot be told (no ``ip``, no such link, not a CAN link)."""
+def _link_exists(channel: str) -> bool:
+    return (Path("/sys/class/net") / channel).exists()
+
+
+def socketcan_mode(channel: str) -> str:
+    """SocketCAN link ``channel``: "listen-only" or "active" (a CAN controller, its ctrlmode
+    from ``ip -details -json link``), "virtual" (vcan, vxcan: no controller), "missing", or
+    "unknown" (no ``ip``, or no answer it understands)."""
+    if not channel or not _link_exists(channel):
+        return "missing"
     ip = shutil.which("ip")
-    if ip is None or not channel:
-        return None
+    if ip is None:
+        return "unknown"
     try:
         out = subprocess.run([ip, "-details", "-json", "link", "show", "dev", channel],
                              capture_output=True, text=True, timeout=10, check=True).stdout
         (link,) = json.loads(out)
-        info = link["linkinfo"]
+        info = link.get("linkinfo") or {}  # (none for lo, eth0: no CAN link)
     except (OSError, subprocess.SubprocessError, ValueError, KeyError, TypeError):
-        return None
-    if info.get("info_kind") != "can":
-        return None
-    return "LISTEN-ONLY" in info.get("info_data", {}).get("ctrlmode", [])
+        return "unknown"
+    kind = info.get("info_kind")
+    if kind in ("vcan", "vxcan"):
+        return "virtual"
+    if kind != "can":  # (lo, eth0: opening it as SocketCAN fails, naming it)
+        return "missing"
+    listen = "LISTEN-ONLY" in info.get("info_data", {}).get("ctrlmode", [])
+    return "listen-only" if listen else "active"
 
 
 class ListenOnlyBus(can.BusABC):

@@ -33,6 +33,7 @@ def _ip(monkeypatch, links: list[dict] | None, fails: bool = False) -> None:
 
     monkeypatch.setattr(lo.shutil, "which", lambda name: "/sbin/ip")
     monkeypatch.setattr(lo.subprocess, "run", run)
+    monkeypatch.setattr(lo, "_link_exists", lambda channel: True)
 
 
 @pytest.mark.parametrize("ctrlmode,expected", [(["LISTEN-ONLY"], True),
@@ -41,7 +42,7 @@ def test_a_socketcan_link_is_checked_with_ip(monkeypatch, ctrlmode, expected):
     """iproute2's ``ip -details -json link``: the flags switched on in ``ctrlmode``."""
     _ip(monkeypatch, [{"ifname": "can0", "linkinfo": {
         "info_kind": "can", "info_data": {"ctrlmode": ctrlmode, "state": "ERROR-ACTIVE"}}}])
-    assert lo.socketcan_listen_only("can0") is expected
+    assert lo.socketcan_mode("can0") == ("listen-only" if expected else "active")
     if expected:
         assert lo.silence("socketcan", "can0").how == "can0 is set listen-only"
     else:
@@ -51,11 +52,22 @@ def test_a_socketcan_link_is_checked_with_ip(monkeypatch, ctrlmode, expected):
 
 def test_a_link_that_cannot_be_checked_is_not_taken_as_listen_only(monkeypatch):
     _ip(monkeypatch, None, fails=True)
-    assert lo.socketcan_listen_only("can0") is None
+    assert lo.socketcan_mode("can0") == "unknown"
     with pytest.raises(lo.NotSilent, match="cannot be checked"):
         lo.silence("socketcan", "can0")
-    _ip(monkeypatch, [{"linkinfo": {"info_kind": "vxcan"}}])
-    assert lo.socketcan_listen_only("can0") is None
+
+
+@pytest.mark.parametrize("kind,mode", [("vcan", "virtual"), ("vxcan", "virtual"),
+                                       (None, "missing")])
+def test_a_virtual_or_no_can_link_is_not_refused(monkeypatch, kind, mode):
+    """vcan/vxcan have no controller; a link that is no CAN link (lo) fails to open as
+    SocketCAN, naming the bus, as a missing one does (review: both were refused, with a fix
+    that could not work)."""
+    _ip(monkeypatch, [{"linkinfo": {"info_kind": kind}} if kind else {"ifname": "can0"}])
+    assert lo.socketcan_mode("can0") == mode
+    assert lo.silence("socketcan", "can0").kwargs == {}
+    monkeypatch.setattr(lo, "_link_exists", lambda channel: False)
+    assert lo.socketcan_mode("can0") == "missing"
 
 
 def _role(argv, monkeypatch):
