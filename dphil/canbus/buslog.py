@@ -10,6 +10,7 @@ encoders give the frame.
 
 from __future__ import annotations
 
+import contextlib
 from pathlib import Path
 from typing import Any
 
@@ -17,7 +18,6 @@ import can
 
 from dphil.canbus.codec import Codec
 from dphil.canbus.dbcfile import load_dbc
-from dphil.errors import naming
 from dphil.protocol.messages import Message
 from dphil.resources import dbc_path
 
@@ -118,12 +118,25 @@ class FrameTap:
             else:  # the reference path's can.Message
                 self.file.write(candump_line(self._stamp, self.channel, frame))
         except OSError as exc:  # a full disk under the buffer names no file: this one does
-            if exc.filename is None:
-                exc.filename = str(self.path)
+            self._failed(exc)
             raise
         self.frames += 1
 
-    def close(self) -> None:
-        """Flush and close the log (an OSError names it)."""
-        with naming(self.path):
+    def _failed(self, exc: OSError) -> None:
+        """The log could not be written: named in the error, and removed (cut inside a line,
+        it would look like a log of the run's first part)."""
+        if exc.filename is None:
+            exc.filename = str(self.path)
+        with contextlib.suppress(OSError, ValueError):  # its buffer fails again
             self.file.close()
+        if self.path.is_file():  # (a regular file: never a device such as /dev/full)
+            with contextlib.suppress(OSError):
+                self.path.unlink()
+
+    def close(self) -> None:
+        """Flush and close the log (an OSError names it, and the log is removed)."""
+        try:
+            self.file.close()
+        except OSError as exc:
+            self._failed(exc)
+            raise

@@ -83,7 +83,8 @@ class Monitor(can.Listener):
                 raise
 
     def _log_failed(self, exc: OSError) -> None:
-        """The log could not be written: no more writes to it, the error kept (named)."""
+        """The log could not be written: no more writes to it, the error kept (named), and
+        the log, cut inside a line, removed (as every output dphil could not write whole)."""
         if exc.filename is None:  # a full disk under the writer's buffer names no file
             exc.filename = str(self.log_path)
         if self.write_error is None:
@@ -92,6 +93,9 @@ class Monitor(can.Listener):
         if writer is not None:
             with contextlib.suppress(OSError, ValueError):  # what is left fails again
                 writer.stop()
+        if self.log_path is not None and self.log_path.is_file():  # (never a device)
+            with contextlib.suppress(OSError):
+                self.log_path.unlink()
 
     def check_written(self) -> None:
         """Raise the error that stopped the log, if one did (after :meth:`stop`)."""

@@ -322,3 +322,20 @@ def test_an_out_that_is_a_dangling_symlink_is_a_usage_error(tmp_path, capsys):
     (tmp_path / "dangling").symlink_to(tmp_path / "nowhere" / "x")
     assert main(["sweep", "--out", str(tmp_path / "dangling"), "-q"]) == 2  # before any run
     assert "which does not exist" in capsys.readouterr().err
+
+
+def test_a_bus_log_cut_by_a_full_disk_is_not_left(tmp_path):
+    """A file-size limit (as a full disk) while hil writes bus.log: one line naming it, exit
+    1, and no cut log left that would read as the run's first part (review)."""
+    import resource
+
+    def limit() -> None:
+        resource.setrlimit(resource.RLIMIT_FSIZE, (200_000, 200_000))
+
+    res = subprocess.run([sys.executable, "-m", "dphil", "hil", "--duration", "30", "--no-plots",
+                          "-q", "--out", str(tmp_path)], preexec_fn=limit,
+                         capture_output=True, text=True)
+    assert res.returncode == 1 and "Traceback" not in res.stderr, res.stderr
+    assert res.stderr.strip().splitlines() == [
+        f"dphil hil: [Errno 27] File too large: '{tmp_path / 'bus.log'}'"]
+    assert not (tmp_path / "bus.log").exists()
