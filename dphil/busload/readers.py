@@ -138,6 +138,10 @@ def read_asc(path: Path, meter: BusLoadMeter) -> int:
     """
     lines = path.read_text(encoding="utf-8", errors="replace").splitlines(keepends=True)
     first = next((i for i, ln in enumerate(lines) if _ASC_DATA_LINE.match(ln)), len(lines))
+    cut = None  # a last line without its end of line, in a log without End TriggerBlock:
+    if (lines and not lines[-1].endswith(("\n", "\r")) and lines[-1].strip()  # cut off
+            and not any(_ASC_END.match(ln) for ln in lines[first:])):  # (its last byte
+        cut, lines = lines[-1], lines[:-1]  # "0" of "01" would read as 0x00): not read
     header, start, frames = lines[:first], first, 0
     seen: set[int] = set()  # line numbers that gave a frame or a bad-line report
     while True:
@@ -162,6 +166,10 @@ def read_asc(path: Path, meter: BusLoadMeter) -> int:
             seen.add(i + 1)
             meter.bad_line(f"{path}:{i + 1}", f"{lines[i].strip()!r}: a frame line python-can's "
                            "ASC reader passed over without a frame (skipped)")
+    if cut is not None:
+        meter.bad_line(f"{path}:{len(lines) + 1}", f"{cut.strip()[:60]!r}: the log ends inside "
+                       "this line (cut short)")
+        seen.add(len(lines) + 1)
     _asc_end(path, lines, first, seen, meter)
     return frames
 

@@ -209,7 +209,9 @@ def test_asc_frame_line_python_can_skips_is_a_bad_line(tmp_path: Path) -> None:
     assert meter.bad_line_examples[0].startswith(f"{path}:7:")
 
 
-@pytest.mark.parametrize("cut", [" 1.4", "   0.950000 1  101", "   0.950000 1  101   Rx   d 8 0"])
+@pytest.mark.parametrize("cut", [" 1.4", "   0.950000 1  101", "   0.950000 1  101   Rx   d 8 0",
+                                 # cut inside its last byte: "0" of "00" would read as 0x00
+                                 "   0.950000 1  101   Rx   d 2 01 0"])
 def test_asc_cut_short_is_said_and_its_last_line_counted(tmp_path: Path, cut: str) -> None:
     """A copy cut off inside its last frame line, without ``End TriggerBlock``: the cut line
     is a bad line and the log is incomplete (exit 3); it was read as whole, without a word."""
