@@ -222,7 +222,8 @@ def _position_error(run_dir: Path, s: RunSummary) -> tuple[Any, Any] | None:
 
     path = run_dir / "timeseries.npz"
     try:
-        with np.load(path) as z:
+        # the file is ours to close: numpy leaves it open when the archive is damaged
+        with open(path, "rb") as fh, np.load(fh) as z:
             t, eta = z["t_s"], z["plant__eta"]
             ref = z["eta_d"] if "eta_d" in z.files else None  # a moving set point
         x_d, y_d = (ref[:, 0], ref[:, 1]) if ref is not None else s.get("eta_d",
