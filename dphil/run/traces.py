@@ -30,7 +30,7 @@ def load_trace(path: Path) -> tuple[dict[str, np.ndarray], list[tuple[int, str, 
     """Inverse of :func:`save_trace`."""
     from dphil.protocol.messages import CHANNELS
 
-    with np.load(path) as z:
+    with open(path, "rb") as fh, np.load(fh) as z:  # (closed also if damaged)
         data = {k: z[k] for k in z.files}
     tx = None
     if "tx_step" in data:
