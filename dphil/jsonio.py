@@ -10,8 +10,9 @@ import errno
 import json
 import math
 import os
-import shutil
+import re
 import stat
+import sys
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
@@ -43,8 +44,9 @@ def whole_or_none(path: Path) -> Iterator[Path]:
     names ``path``.  A symlink keeps pointing where it did (the file it points to is
     replaced), and a path that is not a regular file (``/dev/null``, a FIFO, ``/dev/stdout``)
     is written through as it is, never replaced."""
-    if str(path).startswith(("/dev/", "/proc/")):  # /dev/stdout, /dev/null, /dev/fd/3
-        yield from _appended(Path(path))
+    fd = _descriptor(str(path))
+    if fd is not None:  # /dev/stdout, /dev/fd/3: this process's open file
+        yield from _through_descriptor(Path(path), fd)
         return
     target = _regular_target(Path(path))
     if target is None:  # a FIFO, a device: written through
@@ -60,16 +62,35 @@ def whole_or_none(path: Path) -> Iterator[Path]:
         part.unlink(missing_ok=True)
 
 
-def _appended(path: Path) -> Iterator[Path]:
-    """A path under /dev or /proc: written to a temporary part, then appended to it whole.
-    ``/dev/stdout`` redirected to a file is that file, opened by the shell for this process
-    (maybe to append, ``>>``): renamed over, or opened again with truncation, it would lose
-    what it held and what the process wrote to it before."""
+_FD_PATH = re.compile(r"/(?:dev|proc/self|proc/(\d+))/fd/(\d+)")
+
+
+def _descriptor(path: str) -> int | None:
+    """The descriptor of this process that ``path`` names (/dev/stdout, /dev/stderr,
+    /dev/fd/N, /proc/self/fd/N, /proc/PID/fd/N of this process), or None."""
+    if path in ("/dev/stdout", "/dev/stderr"):
+        return 1 if path == "/dev/stdout" else 2
+    m = _FD_PATH.fullmatch(path)
+    if m is None or (m.group(1) is not None and int(m.group(1)) != os.getpid()):
+        return None
+    return int(m.group(2))
+
+
+def _through_descriptor(path: Path, fd: int) -> Iterator[Path]:
+    """Written to a temporary part, then to descriptor ``fd`` itself, whole: ``/dev/stdout``
+    redirected to a file is that file, opened by the shell for this process (``>`` or ``>>``).
+    Renamed over, or opened again with truncation, it lost what it held and what the process
+    wrote to it before; opened again to append, later writes to the descriptor (whose offset
+    did not move) wrote over it."""
     with tempfile.TemporaryDirectory(prefix="dphil-") as tmp, naming(path):
         part = Path(tmp) / "part"
         yield part
-        with open(part, "rb") as src, open(path, "ab") as dst:
-            shutil.copyfileobj(src, dst)
+        for stream in (sys.stdout, sys.stderr):  # what they hold goes first
+            with contextlib.suppress(OSError, ValueError, AttributeError):
+                stream.flush()
+        data = memoryview(part.read_bytes())
+        while data:
+            data = data[os.write(fd, data):]
 
 
 def _regular_target(path: Path) -> Path | None:
@@ -100,6 +121,14 @@ def _new_part(target: Path, path: Path) -> Path:
             raise
         return part
     raise FileExistsError(errno.EEXIST, "1000 part files beside it", str(path))
+
+
+def write_text(path: str | Path, text: str) -> Path:
+    """``text`` to ``path`` (UTF-8), whole or not at all (:func:`whole_or_none`)."""
+    path = Path(path)
+    with whole_or_none(path) as part:
+        part.write_text(text, encoding="utf-8")
+    return path
 
 
 def write_json(path: Path, data: Any) -> Path:

@@ -79,3 +79,30 @@ def test_dev_stdout_redirected_to_a_file_is_appended_to_not_replaced(tmp_path):
         os.close(fd)
     assert log.read_text() == 'earlier log\nREADY\n{\n  "run": 1\n}\n'
     assert sorted(p.name for p in tmp_path.iterdir()) == ["role.log"]
+
+
+def test_a_descriptor_opened_with_truncation_keeps_its_offset(tmp_path):
+    """``> role.log`` (no O_APPEND): what is written to the descriptor after the report comes
+    after it (opened again to append, the report was written over; review)."""
+    import os
+
+    log = tmp_path / "role.log"
+    fd = os.open(log, os.O_WRONLY | os.O_CREAT | os.O_TRUNC)
+    try:
+        os.write(fd, b"before\n")
+        write_json(Path(f"/proc/self/fd/{fd}"), {"run": 1})
+        os.write(fd, b"after\n")
+    finally:
+        os.close(fd)
+    assert log.read_text() == 'before\n{\n  "run": 1\n}\nafter\n'
+
+
+@pytest.mark.skipif(not Path("/dev/shm").is_dir(), reason="no /dev/shm")
+def test_a_file_under_dev_shm_is_replaced_not_appended_to(tmp_path):
+    import tempfile
+
+    with tempfile.TemporaryDirectory(dir="/dev/shm") as d:
+        path = Path(d) / "r.json"
+        write_json(path, {"run": 1})
+        write_json(path, {"run": 2})
+        assert json.loads(path.read_text()) == {"run": 2}

@@ -169,8 +169,7 @@ def read_asc(path: Path, meter: BusLoadMeter) -> int:
     if cut is not None:
         meter.bad_line(f"{path}:{len(lines) + 1}", f"{cut.strip()[:60]!r}: the log ends inside "
                        "this line (cut short)")
-        seen.add(len(lines) + 1)
-    _asc_end(path, lines, first, seen, meter)
+    _asc_end(path, lines, first, seen, meter, cut_said=cut is not None)
     return frames
 
 
@@ -178,14 +177,15 @@ _ASC_END = re.compile(r"^\s*End\s+TriggerBlock", re.IGNORECASE)
 
 
 def _asc_end(path: Path, lines: list[str], first: int, seen: set[int],
-             meter: BusLoadMeter) -> None:
+             meter: BusLoadMeter, cut_said: bool = False) -> None:
     """An ASC log ends with ``End TriggerBlock``; without it, it was cut short (a recording
     stopped by a kill, a copy cut off): said, and a last line cut inside is a bad line."""
     if first >= len(lines) or any(_ASC_END.match(ln) for ln in lines[first:]):
         return
     last = max(i for i in range(first, len(lines)) if lines[i].strip()) \
         if any(ln.strip() for ln in lines[first:]) else None
-    if last is not None and last + 1 not in seen and lines[last].lstrip()[:1].isdigit():
+    if (not cut_said and last is not None and last + 1 not in seen
+            and lines[last].lstrip()[:1].isdigit()):
         meter.bad_line(f"{path}:{last + 1}", f"{lines[last].strip()[:60]!r}: the log ends "
                        "inside this line (cut short)")
     meter.incomplete(str(path), "no 'End TriggerBlock': the log was cut short; the frames "

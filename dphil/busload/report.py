@@ -19,7 +19,7 @@ import numpy as np
 
 from dphil.busload import jsonout
 from dphil.busload.results import BusLoadReport, ComparisonRow
-from dphil.errors import naming
+from dphil.jsonio import write_text
 
 #: bars in the load-per-channel chart (the busiest; the others as one bar)
 MAX_CHART_CHANNELS = 30
@@ -361,5 +361,4 @@ def render_html(
 
 def write_html(path: str | Path, report: BusLoadReport, **kwargs: Any) -> None:
     """Write :func:`render_html` to ``path``."""
-    with naming(path):  # a full disk names the page
-        Path(path).write_text(render_html(report, **kwargs), encoding="utf-8")
+    write_text(path, render_html(report, **kwargs))  # whole or not at all, named

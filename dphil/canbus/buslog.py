@@ -21,6 +21,18 @@ from dphil.canbus.dbcfile import load_dbc
 from dphil.protocol.messages import Message
 from dphil.resources import dbc_path
 
+
+def remove_cut(path: Path) -> None:
+    """Remove a log that could not be written whole: the regular file it is (through a
+    symlink: that file, which the open truncated, and the link), never a device."""
+    if not path.is_file():  # (a device such as /dev/full, a FIFO, nothing)
+        return
+    with contextlib.suppress(OSError):
+        path.resolve().unlink()
+        if path.is_symlink():
+            path.unlink()
+
+
 #: the CAN ID field of an error frame in candump -L (CAN_ERR_FLAG | CAN_ERR_BUSERROR)
 _ERROR_ID = "20000080"
 
@@ -129,9 +141,7 @@ class FrameTap:
             exc.filename = str(self.path)
         with contextlib.suppress(OSError, ValueError):  # its buffer fails again
             self.file.close()
-        if self.path.is_file():  # (a regular file: never a device such as /dev/full)
-            with contextlib.suppress(OSError):
-                self.path.unlink()
+        remove_cut(self.path)
 
     def close(self) -> None:
         """Flush and close the log (an OSError names it, and the log is removed)."""

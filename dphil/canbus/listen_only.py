@@ -66,8 +66,12 @@ def silence(interface: str, channel: str | None) -> Silence:
             return Silence(f"{channel} is a virtual CAN link, no CAN controller")
         if mode == "missing":  # no such link, or not a CAN one: opening it fails, naming it
             return Silence(f"{channel}: no CAN link of that name")
+        if not channel:
+            raise NotSilent("no channel: SocketCAN would listen on every CAN link; give "
+                            "-c/--channel")
         why = ("is not set listen-only" if mode == "active" else
-               "cannot be checked (iproute2's `ip -details -json link` gave no answer)")
+               "cannot be checked (iproute2's `ip -details -json link` does not say it is a "
+               "CAN controller set listen-only)")
         raise NotSilent(f"SocketCAN link {channel} {why}: its CAN controller would acknowledge "
                         f"frames and send error frames; set it with `ip link set {channel} down; "
                         f"ip link set {channel} type can bitrate B listen-only on; ip link set "
@@ -82,9 +86,13 @@ def _link_exists(channel: str) -> bool:
 
 def socketcan_mode(channel: str) -> str:
     """SocketCAN link ``channel``: "listen-only" or "active" (a CAN controller, its ctrlmode
-    from ``ip -details -json link``), "virtual" (vcan, vxcan: no controller), "missing", or
-    "unknown" (no ``ip``, or no answer it understands)."""
-    if not channel or not _link_exists(channel):
+    from ``ip -details -json link``), "virtual" (vcan, vxcan: no controller), "missing" (no
+    such link, or one that is not CAN: opening it fails), or "unknown" (no channel, which
+    SocketCAN takes as every CAN link; no ``ip``; a CAN link of a kind it does not say, as
+    slcan before Linux 6.0): refused."""
+    if not channel:
+        return "unknown"
+    if not _link_exists(channel):
         return "missing"
     ip = shutil.which("ip")
     if ip is None:
@@ -93,14 +101,18 @@ def socketcan_mode(channel: str) -> str:
         out = subprocess.run([ip, "-details", "-json", "link", "show", "dev", channel],
                              capture_output=True, text=True, timeout=10, check=True).stdout
         (link,) = json.loads(out)
-        info = link.get("linkinfo") or {}  # (none for lo, eth0: no CAN link)
-    except (OSError, subprocess.SubprocessError, ValueError, KeyError, TypeError):
+        info = link.get("linkinfo") or {}
+        link_type = link.get("link_type")
+    except (OSError, subprocess.SubprocessError, ValueError, KeyError, TypeError,
+            AttributeError):
         return "unknown"
+    if link_type != "can":  # lo, eth0: opening it as SocketCAN fails, naming it
+        return "missing"
     kind = info.get("info_kind")
     if kind in ("vcan", "vxcan"):
         return "virtual"
-    if kind != "can":  # (lo, eth0: opening it as SocketCAN fails, naming it)
-        return "missing"
+    if kind != "can":  # a CAN link that does not say what it is
+        return "unknown"
     listen = "LISTEN-ONLY" in info.get("info_data", {}).get("ctrlmode", [])
     return "listen-only" if listen else "active"
 

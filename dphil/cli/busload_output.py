@@ -4,11 +4,10 @@
 from __future__ import annotations
 
 import sys
-from pathlib import Path
 from typing import Any
 
 from dphil.busload.report import to_json
-from dphil.errors import naming
+from dphil.jsonio import write_text
 
 
 def warn_late(data: dict[str, Any], margin: int | None) -> None:
@@ -31,5 +30,4 @@ def write_json_report(target: str | None, data: dict[str, Any]) -> None:
     if target == "-":
         sys.stdout.write(to_json(data) + "\n")
         return
-    with naming(target):
-        Path(target).write_text(to_json(data), encoding="utf-8")
+    write_text(target, to_json(data))

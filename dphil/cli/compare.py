@@ -21,6 +21,7 @@ from dphil.cli.common import (
 )
 from dphil.control.triggers import policy_name
 from dphil.errors import naming
+from dphil.jsonio import write_text
 from dphil.report.paper import RUNS, markdown
 
 
@@ -77,7 +78,7 @@ def run(args: argparse.Namespace) -> int:
     tuned = _tuned_reference(sc, out, args) if sc.dp_filter.enabled else None
     md = markdown(summaries, tuned)
     with naming(out / "compare.md"):
-        (out / "compare.md").write_text(md)
+        write_text(out / "compare.md", md)
     write_json(out / "compare.json", summaries)
     from dphil.report.html import write_report
 

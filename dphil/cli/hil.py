@@ -20,7 +20,7 @@ from dphil.cli.common import (
     scenario_or_report,
 )
 from dphil.config import ConfigError
-from dphil.jsonio import dumps
+from dphil.jsonio import dumps, write_text
 
 if TYPE_CHECKING:
     from dphil.run.hilresult import HilResult
@@ -243,7 +243,7 @@ def _write(res: HilResult, out: Path, args: argparse.Namespace) -> RunSummary:
     from dphil.report.output import write_json, write_run
 
     summary = write_run(res.run, out, plots=not args.no_plots, extra=res.summary())
-    (out / "busload.json").write_text(to_json(res.busload) + "\n")
+    write_text(out / "busload.json", to_json(res.busload) + "\n")
     write_json(out / "summary.json", summary)
     from dphil.report.html import write_report
 

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -25,11 +24,10 @@ from dphil.cli.common import (
     scenario_from_args,
 )
 from dphil.cli.role_codec import make_codec
+from dphil.cli.role_stop import alive_check, tell, write_outputs, zero_pitch
 from dphil.config import ConfigError
 from dphil.control.triggers import policy_name
 from dphil.errors import BusError
-from dphil.jsonio import dumps, whole_or_none
-from dphil.run.traces import save_trace
 
 EXIT_OK, EXIT_ERROR, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 
@@ -75,7 +73,7 @@ def add_role_args(p: argparse.ArgumentParser) -> None:
 
 
 def _usage(role: str, text: str) -> int:
-    print(f"dphil {role}: {text}", file=sys.stderr)
+    tell(f"dphil {role}: {text}")
     return EXIT_USAGE
 
 
@@ -145,9 +143,9 @@ def _arm(role: str, args: argparse.Namespace, bus: Any, info: Any, hw: bool,
 
     armed = bool(getattr(args, "arm", False)) or not hw
     if hw and not armed:
-        print(f"dphil {role}: NOT ARMED on {info.describe()}: listening only, no frame of any "
-              f"kind will be sent ({getattr(args, 'silence', 'held back')}). Re-run with --arm "
-              "to transmit on this bus.", file=sys.stderr, flush=True)
+        tell(f"dphil {role}: NOT ARMED on {info.describe()}: listening only, no frame of any "
+             f"kind will be sent ({getattr(args, 'silence', 'held back')}). Re-run with --arm "
+             "to transmit on this bus.")
         return ListenOnlyBus(bus, controller=getattr(args, "silence", "")), False
     if hw:
         say(f"ARMED on {info.describe()}")
@@ -185,7 +183,7 @@ def run_role(role: str, args: argparse.Namespace, arm_needed: bool = False) -> i
 
     def say(text: str) -> None:
         if not args.quiet:
-            print(f"dphil {role}: {text}", file=sys.stderr, flush=True)
+            tell(f"dphil {role}: {text}")
 
     try:
         sc = scenario_from_args(args)
@@ -206,12 +204,12 @@ def run_role(role: str, args: argparse.Namespace, arm_needed: bool = False) -> i
     try:
         bus, info = _open_role_bus(role, args, codec, accept)
     except BusError as exc:  # open_bus names the bus and, where it knows one, the fix
-        print(f"dphil {role}: {exc}", file=sys.stderr)
+        tell(f"dphil {role}: {exc}")
         return EXIT_ERROR
     except NotSilent as exc:  # unarmed, and its controller would take part in the bus
         return _usage(role, str(exc))
     # always say which bus was opened: python-can may have taken it from the environment
-    print(f"dphil {role}: opened {info.describe()}", file=sys.stderr, flush=True)
+    tell(f"dphil {role}: opened {info.describe()}")
     hw = reaches_hardware(info.interface, info.channel)
     refusal = _refusal_on_hardware(args, sc, info) if hw else None
     if refusal is not None:
@@ -284,7 +282,7 @@ def _run_and_stop(role: str, args: argparse.Namespace, sc: Any, node: Any, port:
     rc, started = EXIT_OK, False
     try:
         if commanding and not getattr(args, "no_alive_check", False):
-            _alive_check(port, port.codec, getattr(args, "alive_timeout", 3.0), say)
+            alive_check(port, port.codec, getattr(args, "alive_timeout", 3.0), say)
         started = True  # from here on commands may have gone out: zero them on exit
         if args.ready_line:
             print("READY", flush=True)
@@ -292,10 +290,12 @@ def _run_and_stop(role: str, args: argparse.Namespace, sc: Any, node: Any, port:
     except KeyboardInterrupt:
         rc = signals.exit_code()
     except (LockstepTimeout, RuntimeError) as exc:
-        print(f"dphil {role}: {exc}", file=sys.stderr)
+        signals.stop_begun = True  # (a signal now is only counted: the stop is on its way)
+        tell(f"dphil {role}: {exc}")
         rc = EXIT_ERROR
     except Exception as exc:  # a bus gone away, a value the wire cannot carry: say, and report
-        print(f"dphil {role}: {type(exc).__name__}: {exc}", file=sys.stderr)
+        signals.stop_begun = True
+        tell(f"dphil {role}: {type(exc).__name__}: {exc}")
         rc = EXIT_ERROR
     finally:
         # first, and as a statement (a call checks for pending signals on entry, and a stop
@@ -303,20 +303,19 @@ def _run_and_stop(role: str, args: argparse.Namespace, sc: Any, node: Any, port:
         signals.stop_begun = True
         signals.stopping()
         if commanding and started and gate is not None:
-            _zero_pitch(port, gate, args, n * dt, say)
+            zero_pitch(port, gate, args, n * dt, say)
         port.release_held()
         if port.count_rx_drops():
-            print(f"dphil {role}: warning: the kernel dropped {port.stats.rx_dropped} received "
-                  "frames (this socket's receive queue was full)", file=sys.stderr)
+            tell(f"dphil {role}: warning: the kernel dropped {port.stats.rx_dropped} received "
+                 "frames (this socket's receive queue was full)")
         bus.shutdown()
     try:  # the rows a node still holds, also after a stop
         node.finish(n)
     except Exception as exc:  # the outputs are written all the same
-        print(f"dphil {role}: finishing the trace: {type(exc).__name__}: {exc}",
-              file=sys.stderr)
+        tell(f"dphil {role}: finishing the trace: {type(exc).__name__}: {exc}")
     if rc > 128:
         say("interrupted" + (f" ({signals.received} signals)" if signals.received > 1 else ""))
-    _write_outputs(role, args, node, port, bus, info, gate, signals.received)
+    write_outputs(role, args, node, port, bus, info, gate, signals.received)
     signals.restore()
     if rc == EXIT_OK:
         held = sum(getattr(layer, "held_back", 0) for layer in (bus, getattr(bus, "inner", None)))
@@ -324,78 +323,3 @@ def _run_and_stop(role: str, args: argparse.Namespace, sc: Any, node: Any, port:
             f", {held} held back (listen-only)" if held else "")
         say(f"done: {sent}, {port.codec.stats.rejected()} received frames rejected")
     return rc
-
-
-def _zero_pitch(port: Any, gate: Any, args: argparse.Namespace, t_end_s: float,
-                say: Any) -> None:
-    """Zero pitch on every channel, three times (fresh counters): one lost frame must not
-    leave a thruster at pitch.  A failing send is reported and the next one still tried."""
-    zero = gate.zero()
-    port.outgoing = None
-    ok = 0
-    for _ in range(3):
-        try:
-            port.send(zero, time.time() if args.mode == "realtime" else t_end_s)
-            ok += 1
-        except Exception as exc:  # the bus may be the reason we stop
-            print(f"dphil: zero pitch not sent: {exc}", file=sys.stderr)
-        time.sleep(0.02)
-    say(f"commanded zero pitch on {len(zero)} channels ({ok} of 3 sends)")
-
-
-def _write_outputs(role: str, args: argparse.Namespace, node: Any, port: Any, bus: Any,
-                   info: Any, gate: Any, signals: int) -> None:
-    """The role's report (JSON) and trace (npz), if asked for."""
-    from dphil.canbus.faults import FaultyBus
-    from dphil.canbus.listen_only import ListenOnlyBus
-    from dphil.run.realtime import lateness_stats
-
-    report: dict[str, Any] = {"role": role, "bus": info.describe(), **port.report(),
-                              "events": [[k, text] for k, text in node.events],
-                              "signals": signals}
-    for layer in (bus, getattr(bus, "inner", None)):  # faults over listen-only over the bus
-        if isinstance(layer, ListenOnlyBus):
-            report["listen_only"] = layer.report()
-        elif isinstance(layer, FaultyBus):
-            report["faults"] = layer.report()
-    if gate is not None:
-        report["safety"] = gate.report()
-    if args.mode == "realtime":
-        report["lateness"] = lateness_stats(port.stats.lateness_s)
-    if args.report_out:
-        with whole_or_none(Path(args.report_out)) as part:
-            part.write_text(dumps(report, indent=1) + "\n")
-    if args.trace_out:
-        save_trace(node, Path(args.trace_out))
-
-
-def _alive_check(port: Any, codec: Any, timeout_s: float, say: Any) -> None:
-    """Listen first: every expected ECU must send a heartbeat before we transmit."""
-    from dphil.protocol.messages import Heartbeat, NmtState
-
-    expected = {0x10 + i for i in range(1, 7)}
-    seen: set[int] = set()
-    node = port.node
-    original = node.handle
-
-    def spy(msg: Any) -> None:
-        if isinstance(msg, Heartbeat):  # CANopen: only an OPERATIONAL node is alive
-            if msg.state == NmtState.OPERATIONAL:
-                seen.add(msg.node)
-            else:
-                seen.discard(msg.node)
-        original(msg)
-
-    node.handle = spy
-    deadline = time.monotonic() + timeout_s
-    try:
-        while not expected <= seen and time.monotonic() < deadline:
-            port.wait(0.1)
-    finally:
-        node.handle = original
-    missing = sorted(expected - seen)
-    if missing:
-        raise RuntimeError("thruster ECUs not alive (no OPERATIONAL heartbeat within "
-                           f"{timeout_s:g} s): " + ", ".join(f"node 0x{m:02X}" for m in missing)
-                           + "; use --no-alive-check to override")
-    say(f"all {len(expected)} thruster ECUs alive")

@@ -20,6 +20,7 @@ from typing import Any
 
 from dphil.busload.report import CSS, _f, _html_table, _png
 from dphil.errors import ReportInputError, naming
+from dphil.jsonio import write_text
 from dphil.report.faults import faults_section
 from dphil.report.paper import PAPER_TABLE2, PAPER_TABLE3, RUNS, fmt_number
 from dphil.report.timing import timing_section
@@ -229,8 +230,8 @@ def _position_error(run_dir: Path, s: RunSummary) -> tuple[Any, Any] | None:
         x_d, y_d = (ref[:, 0], ref[:, 1]) if ref is not None else s.get("eta_d",
                                                                          [0.0, 0.0])[:2]
         return envelope(t, np.hypot(eta[:, 0] - x_d, eta[:, 1] - y_d))
-    except (OSError, KeyError, ValueError, IndexError, EOFError, zipfile.BadZipFile,
-            zlib.error) as exc:
+    except (OSError, KeyError, ValueError, IndexError, EOFError, TypeError,  # (a bare .npy)
+            zipfile.BadZipFile, zlib.error) as exc:
         # the figure goes without this run's line, and says so
         log.warning("%s: cannot read the run's position (%s): its line is left out of the "
                     "comparison figure", path, exc if str(exc) else type(exc).__name__)
@@ -380,5 +381,5 @@ def write_report(out_dir: Path, title: str | None = None, plots: bool | None = N
         raise ReportInputError(f"{out_dir}: its summary.json / compare.json / busload.json "
                                f"are not what dphil writes (missing or wrong {exc})") from None
     with naming(path):  # a full disk names the page
-        path.write_text(page, encoding="utf-8")
+        write_text(path, page)
     return path

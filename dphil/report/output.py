@@ -8,6 +8,7 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from dphil.canbus.logformats import LOG_FORMATS, log_name
 from dphil.jsonio import whole_or_none, write_json
 from dphil.report.npz import write_timeseries
 from dphil.run.schema import RunSummary
@@ -21,8 +22,9 @@ __all__ = ["clear_outputs", "write_json", "write_run", "write_timeseries"]
 
 #: The files a run or a comparison writes at the top of its output directory (and the
 #: figures, dphil.report.plots.FIGURES).
-RUN_FILES = ("summary.json", "timeseries.npz", "transmissions.csv", "bus.log", "busload.json",
-             "report.html", "compare.json", "compare.md")
+RUN_FILES = ("summary.json", "timeseries.npz", "transmissions.csv", "busload.json",
+             "report.html", "compare.json", "compare.md",
+             *(log_name(fmt) for fmt in LOG_FORMATS))  # bus.log, bus.asc, ... (hil --log-format)
 
 #: What write_run writes, and the report made from it: removed first, so that a run that
 #: fails or is stopped while writing leaves no earlier run's files beside its own.

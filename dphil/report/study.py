@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from dphil.busload.report import _html_table
+from dphil.jsonio import write_text
 from dphil.report.html import CSS, _b64, _figure
 from dphil.run.study_md import METRIC_NAMES, verdict_line
 
@@ -102,5 +103,5 @@ def write_study_html(out_dir: Path) -> Path:
     png = out_dir / "fronts.png"
     page = render_study(json.loads(src.read_text()), png.read_bytes() if png.exists() else None)
     path = out_dir / "study.html"
-    path.write_text(page, encoding="utf-8")
+    write_text(path, page)
     return path

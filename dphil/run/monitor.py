@@ -13,6 +13,7 @@ import can
 
 from dphil.busload.batch import BlockMeter
 from dphil.busload.meter import BusLoadMeter, Names
+from dphil.canbus.buslog import remove_cut
 from dphil.canbus.codec import Codec
 from dphil.canbus.logformats import open_writer
 from dphil.canbus.port import BusPort, PortStats
@@ -93,9 +94,8 @@ class Monitor(can.Listener):
         if writer is not None:
             with contextlib.suppress(OSError, ValueError):  # what is left fails again
                 writer.stop()
-        if self.log_path is not None and self.log_path.is_file():  # (never a device)
-            with contextlib.suppress(OSError):
-                self.log_path.unlink()
+        if self.log_path is not None:
+            remove_cut(self.log_path)
 
     def check_written(self) -> None:
         """Raise the error that stopped the log, if one did (after :meth:`stop`)."""

@@ -20,6 +20,7 @@ from typing import Any, Literal, TypedDict, cast
 import numpy as np
 
 from dphil.config import FieldError, require
+from dphil.jsonio import write_text
 from dphil.protocol.messages import CHANNELS
 from dphil.run import study_stats as st
 from dphil.run.study_runs import (
@@ -368,7 +369,7 @@ def write_outputs(out: Path, doc: dict[str, Any]) -> list[Path]:
     out.mkdir(parents=True, exist_ok=True)
     paths = [write_json(out / "study.json", doc)]  # first: the runs are safe whatever follows
     md = out / "study.md"
-    md.write_text(markdown(doc))
+    write_text(md, markdown(doc))
     return [*paths, md, fronts_plot(out / "fronts.png", doc)]
 
 

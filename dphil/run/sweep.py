@@ -24,6 +24,7 @@ from typing import Any
 
 import numpy as np
 
+from dphil.jsonio import write_text
 from dphil.protocol.messages import CHANNELS
 from dphil.run.study_runs import RunFigures, resolve_scenario, run_jobs, run_point
 
@@ -367,5 +368,5 @@ def write_outputs(out: Path, doc: dict[str, Any], color_by: str = "delta") -> li
 
 
 def _write_text(path: Path, text: str) -> Path:
-    path.write_text(text)
+    write_text(path, text)
     return path

@@ -226,3 +226,14 @@ def test_asc_cut_short_is_said_and_its_last_line_counted(tmp_path: Path, cut: st
     path.write_text("\n".join(body) + "\n")  # cut at a line's end: incomplete only
     meter = analyse_log(path)
     assert meter.frames == 10 and meter.bad_lines == 1 and meter.incomplete_sources
+
+
+def test_asc_cut_after_an_event_line_says_only_the_cut(tmp_path: Path) -> None:
+    """The line before a cut one is complete (an event, no frame): not reported as cut."""
+    path = tmp_path / "ev.asc"
+    path.write_text("date Mon Dec 15 10:00:00.000 am 2026\nbase hex  timestamps absolute\n"
+                    "internal events logged\nBegin Triggerblock Mon Dec 15 10:00:00.000 am 2026\n"
+                    "   0.000000 Start of measurement\n   0.050000 1  120   Rx   d 2 50")
+    meter = analyse_log(path)
+    assert meter.frames == 0 and meter.bad_lines == 2
+    assert meter.bad_line_examples[0].startswith(f"{path}:6:")

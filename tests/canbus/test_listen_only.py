@@ -40,7 +40,7 @@ def _ip(monkeypatch, links: list[dict] | None, fails: bool = False) -> None:
                                                (["BERR-REPORTING"], False), ([], False)])
 def test_a_socketcan_link_is_checked_with_ip(monkeypatch, ctrlmode, expected):
     """iproute2's ``ip -details -json link``: the flags switched on in ``ctrlmode``."""
-    _ip(monkeypatch, [{"ifname": "can0", "linkinfo": {
+    _ip(monkeypatch, [{"ifname": "can0", "link_type": "can", "linkinfo": {
         "info_kind": "can", "info_data": {"ctrlmode": ctrlmode, "state": "ERROR-ACTIVE"}}}])
     assert lo.socketcan_mode("can0") == ("listen-only" if expected else "active")
     if expected:
@@ -57,17 +57,30 @@ def test_a_link_that_cannot_be_checked_is_not_taken_as_listen_only(monkeypatch):
         lo.silence("socketcan", "can0")
 
 
-@pytest.mark.parametrize("kind,mode", [("vcan", "virtual"), ("vxcan", "virtual"),
-                                       (None, "missing")])
-def test_a_virtual_or_no_can_link_is_not_refused(monkeypatch, kind, mode):
+@pytest.mark.parametrize("link,mode", [
+    ({"link_type": "can", "linkinfo": {"info_kind": "vcan"}}, "virtual"),
+    ({"link_type": "can", "linkinfo": {"info_kind": "vxcan"}}, "virtual"),
+    ({"link_type": "loopback"}, "missing")])
+def test_a_virtual_or_no_can_link_is_not_refused(monkeypatch, link, mode):
     """vcan/vxcan have no controller; a link that is no CAN link (lo) fails to open as
     SocketCAN, naming the bus, as a missing one does (review: both were refused, with a fix
     that could not work)."""
-    _ip(monkeypatch, [{"linkinfo": {"info_kind": kind}} if kind else {"ifname": "can0"}])
+    _ip(monkeypatch, [link])
     assert lo.socketcan_mode("can0") == mode
     assert lo.silence("socketcan", "can0").kwargs == {}
     monkeypatch.setattr(lo, "_link_exists", lambda channel: False)
     assert lo.socketcan_mode("can0") == "missing"
+
+
+def test_a_can_link_that_does_not_say_its_kind_or_no_channel_is_refused(monkeypatch):
+    """slcan before Linux 6.0 has no linkinfo: a CAN controller dphil cannot see is refused;
+    no channel is every CAN link to SocketCAN (review: both were let through)."""
+    _ip(monkeypatch, [{"ifname": "can0", "link_type": "can"}])
+    assert lo.socketcan_mode("can0") == "unknown"
+    with pytest.raises(lo.NotSilent, match="cannot be checked"):
+        lo.silence("socketcan", "can0")
+    with pytest.raises(lo.NotSilent, match="no channel"):
+        lo.silence("socketcan", None)
 
 
 def _role(argv, monkeypatch):

@@ -155,6 +155,27 @@ def test_a_signal_as_the_stop_begins_still_zeroes_pitch(monkeypatch, capsys):
     assert [c.value for c in pitch[-18:]] == [0.0] * 18  # zero pitch, three times
 
 
+def test_a_terminal_gone_does_not_cut_the_stop_short(monkeypatch):
+    """After a SIGHUP the terminal gives EIO (a `| tee` that ended, EPIPE): a line the stop
+    sequence writes to stderr must not skip the zero pitch or the bus shutdown (review)."""
+    import errno
+    import sys
+
+    class Gone:
+        def write(self, text):
+            raise OSError(errno.EIO, "Input/output error")
+
+        def flush(self):
+            raise OSError(errno.EIO, "Input/output error")
+
+    monkeypatch.setattr(sys, "stderr", Gone())
+    rc, cmds = run_controller(["--arm", "--no-alive-check"], monkeypatch, "t-gone", "0.5")
+    assert rc == 0
+    pitch = [c for c in cmds if c.channel.startswith("p")]
+    assert any(c.value != 0.0 for c in pitch)
+    assert [c.value for c in pitch[-18:]] == [0.0] * 18  # zero pitch, three times
+
+
 def frames_of_role(cmd, monkeypatch, channel, duration="0.3", extra=()):
     """Run role command ``cmd`` (e.g. ["ecu", "--thruster", "1"]) on a virtual bus that
     pretends to reach hardware; every frame that appeared on the bus, of any kind."""
