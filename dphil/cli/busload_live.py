@@ -87,7 +87,7 @@ def _measure(args: argparse.Namespace, bus: can.BusABC, info: BusInfo,
     t0 = time.monotonic()
     interrupted = False
     try:
-        measured = measure_live(bus, meter, args.duration, args.record, refresh)
+        measured = measure_live(bus, meter, args.duration, args.record, refresh, rx=rx)
     except KeyboardInterrupt:  # Ctrl-C: what was measured is reported and written, exit 130
         # (the stop begun: later signals only counted while the report is written)
         if StopSignals.active is not None:

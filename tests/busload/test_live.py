@@ -66,3 +66,33 @@ def test_live_stopped_by_a_signal_exits_as_every_command(sig, rc, tmp_path, caps
     assert main(["busload", "-i", "virtual", "-c", f"live-{sig}", "--duration", "30", "-q",
                  "--json", str(out)]) == rc
     assert json.loads(out.read_text())["total"]["frames"] == 0
+
+
+def test_frames_queued_at_the_stop_are_read_first():
+    """The stop waits for the reader to take what the kernel queue already holds (rx): a slow
+    reader under load was stopped with frames waiting, in no figure (the vcan guest: 19 of
+    400). Here a stand-in queue: its wait runs before the reader stops."""
+    from dphil.busload.live import measure_live
+    from dphil.busload.meter import BusLoadMeter
+
+    channel = "live-drain"
+    rx_bus, tx = (can.Bus(interface="virtual", channel=channel) for _ in range(2))
+    meter = BusLoadMeter(bitrate=250_000)
+    stop = threading.Event()
+    waited = []
+
+    class Queue:
+        def wait_read(self, timeout_s: float) -> bool:
+            deadline = time.monotonic() + timeout_s
+            while meter.frames < 300 and time.monotonic() < deadline:
+                time.sleep(0.01)
+            waited.append(meter.frames)
+            return True
+
+    for k in range(300):
+        tx.send(can.Message(arbitration_id=0x100, data=bytes([k & 0xFF]), is_extended_id=False))
+    stop.set()  # stopped at once: the frames are all queued, none read yet
+    measure_live(rx_bus, meter, stop=stop, rx=Queue())
+    tx.shutdown()
+    rx_bus.shutdown()
+    assert waited == [300] and meter.frames == 300

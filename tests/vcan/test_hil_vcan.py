@@ -155,12 +155,16 @@ def test_live_busload_equals_canbusload_on_cangen_traffic(artefact_dir: Path) ->
 
     from dphil.busload.live import measure_live
     from dphil.busload.meter import BusLoadMeter
+    from dphil.canbus.rxqueue import RxQueue
 
     bus = can.Bus(interface="socketcan", channel=canutils.interface())
     meter = BusLoadMeter(bitrate=250_000, stuffing="exact")
     stop = threading.Event()
+    # at the stop, the frames still queued are read first: under TCG beside a CPU-bound job
+    # the reader lagged, and 19 of 400 were still queued, unread, at the stop
     th = threading.Thread(target=measure_live, args=(bus, meter),
-                          kwargs={"stop": stop, "tick_s": 0.1}, daemon=True)
+                          kwargs={"stop": stop, "tick_s": 0.1,
+                                  "rx": RxQueue.attach(bus, sees_all=True)}, daemon=True)
 
     def during() -> None:
         th.start()
