@@ -6,11 +6,11 @@ how every output file that must not be left cut is written (JSON, timeseries.npz
 from __future__ import annotations
 
 import contextlib
-import errno
 import json
 import math
 import os
 import re
+import secrets
 import stat
 import sys
 import tempfile
@@ -53,11 +53,17 @@ def whole_or_none(path: Path) -> Iterator[Path]:
         with naming(path):
             yield Path(path)
         return
-    part = _new_part(target, path)
+    # a name of its own (never a .part of the user's), made before the try and created only
+    # inside it: a stop signal anywhere leaves no part behind
+    part = target.with_name(f"{target.name}.{secrets.token_hex(4)}.part")
     try:
         with naming(path):
             yield part
             os.replace(part, target)
+    except OSError as exc:  # the part's own error (its open) names the output
+        if exc.filename == str(part):
+            exc.filename = str(path)
+        raise
     finally:
         part.unlink(missing_ok=True)
 
@@ -105,22 +111,6 @@ def _regular_target(path: Path) -> Path | None:
     if mode is not None and not stat.S_ISREG(mode):
         return None
     return Path(os.path.realpath(path))
-
-
-def _new_part(target: Path, path: Path) -> Path:
-    """A part file beside ``target`` that did not exist (``NAME.part``, else ``NAME.1.part``,
-    ...): one the user has is never overwritten; created with the usual permissions."""
-    for i in range(1000):
-        part = target.with_name(f"{target.name}.part" if i == 0 else f"{target.name}.{i}.part")
-        try:
-            os.close(os.open(part, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666))
-        except FileExistsError:
-            continue
-        except OSError as exc:
-            exc.filename = str(path)
-            raise
-        return part
-    raise FileExistsError(errno.EEXIST, "1000 part files beside it", str(path))
 
 
 def write_text(path: str | Path, text: str) -> Path:
