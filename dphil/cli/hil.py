@@ -198,9 +198,7 @@ def run(args: argparse.Namespace) -> int:
         clear_outputs(out)  # no earlier run's files beside this one's, even if it is stopped
     quiet = args.quiet or args.json
     if not quiet:
-        print(f"dphil hil: {sc.name}, {sc.run.duration_s:g} s, {args.mode}, "
-              f"{args.interface}{' ' + args.channel if args.channel else ''}"
-              f"{', one process per node' if args.processes else ''}", file=sys.stderr)
+        _announce(sc, args)
     update, close = progress_bar(sc.run.dt_s, enabled=not quiet, desc="hil")
     signals = StopSignals()  # SIGTERM stops the run like Ctrl-C; later signals are counted
     signals.install()
@@ -235,6 +233,13 @@ def run(args: argparse.Namespace) -> int:
               file=sys.stderr)
         return signals.exit_code()
     return 0
+
+
+def _announce(sc: Scenario, args: argparse.Namespace) -> None:
+    """The run's first line: scenario, duration, mode, bus."""
+    print(f"dphil hil: {sc.name}, {sc.run.duration_s:g} s, {args.mode}, "
+          f"{args.interface}{' ' + args.channel if args.channel else ''}"
+          f"{', one process per node' if args.processes else ''}", file=sys.stderr)
 
 
 def _write(res: HilResult, out: Path, args: argparse.Namespace) -> RunSummary:
