@@ -6,6 +6,7 @@ how every output file that must not be left cut is written (JSON, timeseries.npz
 from __future__ import annotations
 
 import contextlib
+import glob
 import json
 import math
 import os
@@ -66,6 +67,13 @@ def whole_or_none(path: Path) -> Iterator[Path]:
         raise
     finally:
         part.unlink(missing_ok=True)
+
+
+def part_files(directory: Path, name: str) -> list[Path]:
+    """The parts :func:`whole_or_none` left of output ``name`` in ``directory``: only a writer
+    that was killed leaves one (``NAME.<random>.part``; ``NAME.part`` of earlier versions)."""
+    return [*directory.glob(f"{glob.escape(name)}.part"),
+            *directory.glob(f"{glob.escape(name)}.*.part")]
 
 
 _FD_PATH = re.compile(r"/(?:dev|proc/self|proc/(\d+))/fd/(\d+)")

@@ -10,7 +10,7 @@ import logging
 import sys
 from typing import Any
 
-from dphil.errors import DphilError, UsageError
+from dphil.errors import DphilError, UsageError, naming
 
 #: Subcommand modules under dphil.cli; each defines ``register(subparsers)`` which adds its
 #: parser and sets ``func`` to a callable taking the parsed args and returning an exit code.
@@ -199,22 +199,13 @@ class _Stdout:
             if not text:
                 return 0
             raise OSError(errno.EBADF, "it is closed", STDOUT)
-        try:
+        with naming(STDOUT):
             return int(self._stream.write(text))
-        except OSError as exc:
-            if exc.filename is None:
-                exc.filename = STDOUT
-            raise
 
     def flush(self) -> None:
-        if self._stream is None:
-            return
-        try:
-            self._stream.flush()
-        except OSError as exc:
-            if exc.filename is None:
-                exc.filename = STDOUT
-            raise
+        if self._stream is not None:
+            with naming(STDOUT):
+                self._stream.flush()
 
     def __getattr__(self, name: str) -> Any:  # fileno, isatty, encoding, ...
         if self._stream is None:

@@ -30,7 +30,8 @@ from pathlib import Path
 from types import TracebackType
 
 from dphil.report.figdata import FigureData
-from dphil.run.signals import STOP_SIGNALS, signals_blocked
+from dphil.run.pools import leave_stops_to_parent, stop_pool
+from dphil.run.signals import signals_blocked
 
 log = logging.getLogger(__name__)
 
@@ -67,10 +68,7 @@ def _warm(parent: int) -> None:
     """Worker start: leave stop signals to the parent (a Ctrl-C at the terminal reaches the
     whole process group: the parent stops, then stops the pool), die with the parent, then
     import matplotlib and the drawing code (while the parent runs)."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.signal(signal.SIGTERM, signal.SIG_DFL)
-    if hasattr(signal, "pthread_sigmask"):  # forked while the parent held them back
-        signal.pthread_sigmask(signal.SIG_UNBLOCK, STOP_SIGNALS)
+    leave_stops_to_parent()
     _die_with(parent)
     with contextlib.suppress(AttributeError, OSError):  # not on every platform
         os.nice(NICENESS)
@@ -130,7 +128,7 @@ class FigurePool:
                 log.info("figure workers not started (%s): drawing in this process", exc)
                 self._early = {}
                 if ex is not None:
-                    _stop(ex, kill=True)
+                    stop_pool(ex, kill=True)
 
     def start(self, data: FigureData, out: Path) -> Callable[[], list[Path]]:
         """Start drawing every run figure (dphil.report.plots.FIGURES) of ``data`` into
@@ -175,7 +173,7 @@ class FigurePool:
         ex, self._ex = self._ex, None
         if ex is not None:
             with signals_blocked():  # a second Ctrl-C must not cut the shutdown short
-                _stop(ex, kill=abort)
+                stop_pool(ex, kill=abort)
                 if abort:  # a killed worker leaves the figure it was writing
                     _remove_parts(self._outs)
 
@@ -189,25 +187,10 @@ class FigurePool:
 
 def _remove_parts(outs: set[Path]) -> None:
     """The ``.part`` files of figures in ``outs`` (dphil.jsonio.whole_or_none's names)."""
+    from dphil.jsonio import part_files
     from dphil.report.plots import FIGURES
 
     for out in outs:
         for name in FIGURES:
-            for part in (*out.glob(f"{name}.part"), *out.glob(f"{name}.*.part")):
+            for part in part_files(out, name):
                 part.unlink(missing_ok=True)
-
-
-def _stop(ex: ProcessPoolExecutor, kill: bool) -> None:
-    """Shut ``ex`` down; ``kill``: its workers first (a run that failed or was stopped)."""
-    procs = dict(getattr(ex, "_processes", None) or {})
-    if kill:
-        for pid in procs:
-            with contextlib.suppress(OSError):
-                os.kill(pid, signal.SIGKILL)
-    try:
-        ex.shutdown(wait=True, cancel_futures=True)
-    except RuntimeError:  # its manager thread never started: reap the workers here
-        for proc in procs.values():
-            with contextlib.suppress(OSError):
-                proc.kill()
-            proc.join(timeout=5)

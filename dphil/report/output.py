@@ -9,7 +9,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from dphil.canbus.logformats import LOG_FORMATS, log_name
-from dphil.jsonio import whole_or_none, write_json
+from dphil.jsonio import part_files, whole_or_none, write_json
 from dphil.report.npz import write_timeseries
 from dphil.run.schema import RunSummary
 from dphil.run.signals import signals_blocked
@@ -42,8 +42,8 @@ def clear_outputs(out: Path, runs: bool = False) -> None:
     for d in (out, *(out / r for r in RUNS)) if runs else (out,):
         for name in (*RUN_FILES, *FIGURES):
             (d / name).unlink(missing_ok=True)
-            for part in (*d.glob(f"{name}.part"), *d.glob(f"{name}.*.part")):  # a killed
-                part.unlink(missing_ok=True)  # run's, half written (whole_or_none's names)
+            for part in part_files(d, name):  # a killed run's, half written
+                part.unlink(missing_ok=True)
 
 
 def write_run(res: RunResult, out: Path, plots: bool = True,

@@ -42,6 +42,7 @@ def signals_blocked() -> Iterator[None]:
 #: a swallowed stop signal is sent again after this long
 REDELIVER_S = 0.005
 
+
 def process_ends_with_command() -> None:
     """This process ends when its command returns (the ``dphil`` command, not a library
     caller): a stop signal after a stop sequence has nothing left to stop, so
@@ -189,20 +190,10 @@ class _Hold:
         self._signals._release(exc_type is not None)
 
 
-class _NoHold:
-    __slots__ = ()
-
-    def __enter__(self) -> None:
-        return None
-
-    def __exit__(self, *exc: object) -> None:
-        return None
+_NO_HOLD: contextlib.nullcontext[None] = contextlib.nullcontext()
 
 
-_NO_HOLD = _NoHold()
-
-
-def stops_held() -> _Hold | _NoHold:
+def stops_held() -> _Hold | contextlib.nullcontext[None]:
     """A context for one node's step (and its catch-up): a stop signal inside it stops the
     run at its end, so that a stopped run's trace has a row for every step whose commands
     were recorded (a KeyboardInterrupt inside ``catch_up`` lost the row).  Nothing where no

@@ -11,7 +11,7 @@ from __future__ import annotations
 import logging
 import os
 from collections.abc import Callable, Iterator, Sequence
-from contextlib import contextmanager, suppress
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, TypedDict, TypeVar
 
@@ -135,8 +135,10 @@ def run_jobs(fn: Callable[..., R], jobs: Sequence[tuple[Any, ...]], workers: int
     elif jobs:
         from concurrent.futures import ProcessPoolExecutor, as_completed
 
+        from dphil.run.pools import leave_stops_to_parent, stop_pool
+
         n = max(1, min(workers or os.cpu_count() or 1, len(jobs)))
-        with ProcessPoolExecutor(max_workers=n, initializer=_worker_start) as pool:
+        with ProcessPoolExecutor(max_workers=n, initializer=leave_stops_to_parent) as pool:
             futs = {pool.submit(fn, *job): i for i, job in enumerate(jobs)}
             try:
                 for fut in as_completed(futs):
@@ -145,35 +147,10 @@ def run_jobs(fn: Callable[..., R], jobs: Sequence[tuple[Any, ...]], workers: int
                     if on_done:
                         on_done()
             except BaseException:  # a job raised, or Ctrl-C: do not run the rest first
-                _kill(pool)
+                stop_pool(pool, kill=True)  # not the running and queued jobs first
                 raise
     assert all(done)
     return results
-
-
-def _worker_start() -> None:
-    """A local pool's worker: the stop signals are the parent's to act on (a Ctrl-C at the
-    terminal reaches the whole process group; a worker that took it would send it back as its
-    job's result and go on with the next job), and the parent kills the workers when it
-    stops; SIGTERM kills a worker, as for any process."""
-    import signal
-
-    for sig in (signal.SIGINT, signal.SIGHUP, signal.SIGQUIT):
-        signal.signal(sig, signal.SIG_IGN)
-    signal.signal(signal.SIGTERM, signal.SIG_DFL)
-
-
-def _kill(pool: Any) -> None:
-    """Stop ``pool`` at once: nothing more started, its workers killed (a run of hours would
-    otherwise be waited for, and the points queued after it run)."""
-    procs = list((getattr(pool, "_processes", None) or {}).values())
-    pool.shutdown(wait=False, cancel_futures=True)
-    for proc in procs:
-        with suppress(OSError, ValueError):
-            proc.kill()
-    for proc in procs:
-        with suppress(OSError, ValueError, AssertionError):
-            proc.join(5)
 
 
 @contextmanager
